@@ -1,0 +1,32 @@
+cmake_minimum_required(VERSION 3.20)
+project(nm VERSION 0.1 LANGUAGES C)
+
+# nm: the runtime library (libnmrt), its cmocka tests, the models under
+# models/ (compiled by nmc at build time) and the Python test suites, all
+# driven by ctest.
+
+set(CMAKE_C_STANDARD 99)
+set(CMAKE_C_STANDARD_REQUIRED ON)
+set(CMAKE_C_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo)
+endif()
+
+option(NM_SANITIZE "Build with AddressSanitizer and UBSan (runtime tests only)" OFF)
+option(NM_BUILD_MODELS "Compile the models under models/ and run the Python suites" ON)
+if(NM_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+find_package(SUNDIALS 6.4 REQUIRED)
+find_package(Python3 REQUIRED COMPONENTS Interpreter)
+
+enable_testing()
+add_subdirectory(runtime)
+add_subdirectory(tests/runtime)
+if(NM_BUILD_MODELS)
+  include(cmake/nm_add_model.cmake)
+  add_subdirectory(models)
+  add_subdirectory(tests)
+endif()

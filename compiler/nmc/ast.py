@@ -1,0 +1,179 @@
+"""The syntax tree of a .nm file, as written (before elaboration).
+
+Every node carries its ``SourcePos`` first. Numbers are already in SI
+(``value``) with their dimension; the unit text is kept for messages.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from .diagnostics import SourcePos
+from .units import Dim
+
+# ----------------------------------------------------------- expressions
+
+
+@dataclass(frozen=True)
+class Expr:
+    pos: SourcePos
+
+
+@dataclass(frozen=True)
+class Num(Expr):
+    value: float          # SI
+    dim: Dim
+    text: str             # as written, e.g. "35 ms"
+
+
+@dataclass(frozen=True)
+class Str(Expr):
+    value: str
+
+
+@dataclass(frozen=True)
+class Ref(Expr):
+    name: str             # dotted names joined: "mn.rate"
+
+
+@dataclass(frozen=True)
+class Call(Expr):
+    func: str
+    args: tuple
+    kwargs: tuple = ()    # ((name, Expr, pos), ...)
+
+
+@dataclass(frozen=True)
+class BinOp(Expr):
+    op: str               # + - * / ^
+    left: Expr
+    right: Expr
+
+
+@dataclass(frozen=True)
+class Neg(Expr):
+    operand: Expr
+
+
+@dataclass(frozen=True)
+class Compare(Expr):
+    op: str               # < <= > >= == !=
+    left: Expr
+    right: Expr
+
+
+@dataclass(frozen=True)
+class Logic(Expr):
+    op: str               # and, or, not (not has right=None)
+    left: Expr
+    right: Expr | None
+
+
+@dataclass(frozen=True)
+class If(Expr):
+    cond: Expr
+    then: Expr
+    other: Expr
+
+
+# ---------------------------------------------------------- declarations
+
+
+@dataclass
+class Decl:
+    pos: SourcePos
+
+
+@dataclass
+class UnitAnn:
+    pos: SourcePos
+    text: str
+    scale: float
+    dim: Dim
+
+
+@dataclass
+class Param(Decl):
+    name: str
+    value: Expr
+    unit: UnitAnn | None
+    bounds: tuple | None  # (lo Expr, hi Expr)
+    doc: str
+
+
+@dataclass
+class Const(Decl):
+    name: str
+    value: Expr
+    unit: UnitAnn | None
+
+
+@dataclass
+class Input(Decl):
+    name: str
+    unit: UnitAnn | None
+    default: Expr | None
+    doc: str
+
+
+@dataclass
+class State(Decl):
+    name: str
+    unit: UnitAnn | None
+    initial: Expr
+    doc: str
+
+
+@dataclass
+class Derivative(Decl):
+    name: str             # the state's name, without the prime
+    name_pos: SourcePos
+    value: Expr
+
+
+@dataclass
+class Let(Decl):
+    name: str
+    unit: UnitAnn | None
+    value: Expr
+
+
+@dataclass
+class Output(Decl):
+    name: str
+    value: Expr | None    # None: an existing name is made an output
+
+
+@dataclass
+class Function(Decl):
+    name: str
+    params: list          # [(name, pos)]
+    body: Expr
+
+
+@dataclass
+class ExpStmt:
+    pos: SourcePos
+    kind: str             # duration, sample, set, bind, record
+    target: str | None = None
+    target_pos: SourcePos | None = None
+    value: Expr | None = None
+    names: list = field(default_factory=list)  # record: [(name, pos)]
+
+
+@dataclass
+class Experiment(Decl):
+    name: str
+    base: str | None      # variant of
+    base_pos: SourcePos | None
+    body: list            # [ExpStmt]
+
+
+@dataclass
+class Module:
+    """One parsed file."""
+
+    file: str
+    name: str
+    title: str
+    name_pos: SourcePos
+    decls: list

@@ -1,0 +1,457 @@
+"""Check: the language's rules, one function each, run over a flat model.
+
+Each ``check_*`` appends diagnostics and returns nothing; ``RULES`` lists
+them in the order they run. ``infer_dims`` is shared with the lowering,
+which needs every quantity's dimension.
+"""
+from __future__ import annotations
+
+from fractions import Fraction
+
+from . import ast
+from .builtins import BUILTIN_NAMES, BUILTINS, STATIC_ARGS
+from .diagnostics import (ArgumentError, DependencyCycle, MissingDerivative, NmError,
+                          NotAState, NotConstant, TypeMismatch, UnitMismatch, UnknownName,
+                          did_you_mean)
+from .elaborate import FlatModel, find_cycles, kind_of, walk
+from .evaluate import NotConstantError, evaluate
+from .units import DIMENSIONLESS, FREQUENCY, TIME, Dim
+
+SIGNAL_KINDS = ("state", "input", "let", "output")
+
+
+class _Special:
+    def __init__(self, name):
+        self.name = name
+
+    def __repr__(self):
+        return self.name
+
+
+ANY = _Special("ANY")    # a literal 0: fits any dimension
+BOOL = _Special("BOOL")  # a condition, not a quantity
+
+
+def expressions(flat: FlatModel):
+    """(owner description, expr) for every expression in the model."""
+    for name, d in flat.symbols.items():
+        for attr in ("value", "default", "initial"):
+            v = getattr(d, attr, None)
+            if isinstance(v, ast.Expr):
+                yield d, v
+        if getattr(d, "bounds", None):
+            yield d, d.bounds[0]
+            yield d, d.bounds[1]
+    for d in flat.derivatives.values():
+        yield d, d.value
+    for e in flat.experiments:
+        for s in e.body:
+            if s.value is not None:
+                yield s, s.value
+
+
+def refs(expr):
+    """Names an expression refers to."""
+    return [n for n in walk(expr) if isinstance(n, ast.Ref)]
+
+
+# ------------------------------------------------------------------ rules
+
+
+def check_names(flat: FlatModel, errors: list) -> None:
+    """Every name refers to a declaration; every call to a known function."""
+    known = set(flat.symbols) | set(BUILTIN_NAMES)
+    for _, expr in expressions(flat):
+        for n in walk(expr):
+            if isinstance(n, ast.Ref) and n.name not in known:
+                errors.append(UnknownName(n.pos, f"unknown name '{n.name}'" + did_you_mean(n.name, known)))
+            elif isinstance(n, ast.Call) and n.func not in BUILTINS:
+                errors.append(UnknownName(n.pos, f"unknown function '{n.func}'"
+                                          + did_you_mean(n.func, BUILTINS)))
+    for o in flat.outputs:
+        if o.value is None and o.name not in flat.symbols:
+            errors.append(UnknownName(o.pos, f"unknown name '{o.name}'" + did_you_mean(o.name, flat.symbols)))
+        elif o.value is None and kind_of(flat.symbols[o.name]) not in SIGNAL_KINDS:
+            errors.append(TypeMismatch(o.pos, f"'{o.name}' is a {kind_of(flat.symbols[o.name])}, "
+                                       f"not a signal; write output {o.name}_value = {o.name}"))
+    for e in flat.experiments:
+        for s in e.body:
+            if s.kind in ("set", "bind"):
+                want = "param" if s.kind == "set" else "input"
+                d = flat.symbols.get(s.target)
+                if d is None:
+                    cands = [n for n, x in flat.symbols.items() if kind_of(x) == want]
+                    errors.append(UnknownName(s.target_pos, f"unknown {want} '{s.target}'"
+                                              + did_you_mean(s.target, cands)))
+                elif kind_of(d) != want:
+                    errors.append(TypeMismatch(s.target_pos, f"'{s.target}' is a {kind_of(d)}; "
+                                               f"'{s.kind}' needs {'a' if want == 'param' else 'an'} {want}"))
+            elif s.kind == "record":
+                for name, pos in s.names:
+                    d = flat.symbols.get(name)
+                    if d is None:
+                        errors.append(UnknownName(pos, f"unknown name '{name}'" + did_you_mean(name, flat.symbols)))
+                    elif kind_of(d) not in SIGNAL_KINDS:
+                        errors.append(TypeMismatch(pos, f"'{name}' is a {kind_of(d)}, not a signal; "
+                                                   "record states, inputs, lets or outputs"))
+
+
+def check_derivatives(flat: FlatModel, errors: list) -> None:
+    """Derivatives only of states; every state has one."""
+    for name, d in list(flat.derivatives.items()):
+        target = flat.symbols.get(name)
+        if target is None:
+            errors.append(UnknownName(d.name_pos, f"derivative of unknown state '{name}'"
+                                      + did_you_mean(name, [n for n, x in flat.symbols.items()
+                                                            if kind_of(x) == "state"])))
+        elif kind_of(target) != "state":
+            errors.append(NotAState(d.name_pos, f"'{name}' is a {kind_of(target)}, not a state; "
+                                    "only a state can have a derivative"))
+    for name, d in flat.symbols.items():
+        if kind_of(d) == "state" and name not in flat.derivatives:
+            errors.append(MissingDerivative(d.pos, f"state '{name}' has no derivative; "
+                                            f"add a line {name}' = ..."))
+
+
+def check_calls(flat: FlatModel, errors: list) -> None:
+    """Built-ins get the number of arguments they take."""
+    for _, expr in expressions(flat):
+        for n in walk(expr):
+            if isinstance(n, ast.Call) and n.func in BUILTINS:
+                b = BUILTINS[n.func]
+                if n.kwargs:
+                    errors.append(ArgumentError(n.kwargs[0][2], f"{n.func}() takes no argument "
+                                                f"named '{n.kwargs[0][0]}'"))
+                got = len(n.args)
+                if not b.min_args <= got <= b.max_args:
+                    want = str(b.min_args) if b.min_args == b.max_args else f"{b.min_args} or {b.max_args}"
+                    plural = "" if want == "1" else "s"
+                    errors.append(ArgumentError(n.pos, f"{n.func}() takes {want} argument{plural}, got {got}"))
+                elif n.func == "table":
+                    for a in n.args:
+                        if not isinstance(a, ast.Str):
+                            errors.append(ArgumentError(a.pos, "table() takes a file name and a "
+                                                        "column name, both in quotes"))
+            elif isinstance(n, ast.Str):
+                pass
+
+
+def dependency_graph(flat: FlatModel, kind: str) -> dict:
+    """For declarations of one kind: name -> names of that kind it uses."""
+    graph = {}
+    for name, d in flat.symbols.items():
+        if kind_of(d) == kind:
+            v = d.value if kind != "input" else d.default
+            graph[name] = [r.name for r in refs(v)] if v is not None else []
+            graph[name] = [n for n in graph[name] if kind_of(flat.symbols.get(n, d)) == kind
+                           and n in flat.symbols]
+    return graph
+
+
+def check_cycles(flat: FlatModel, errors: list) -> None:
+    """No let (or param, or const) is defined in terms of itself."""
+    for kind in ("let", "param", "const"):
+        for cycle in find_cycles(dependency_graph(flat, kind)):
+            first = flat.symbols[cycle[0]]
+            errors.append(DependencyCycle(first.pos, f"cycle among {kind}s: "
+                                          + " -> ".join(cycle + [cycle[0]])))
+
+
+def check_static(flat: FlatModel, errors: list) -> None:
+    """What must be fixed before a run depends only on params and consts;
+    what must be known at compile time depends only on consts."""
+    consts = {n for n, d in flat.symbols.items() if kind_of(d) == "const"}
+    params = {n for n, d in flat.symbols.items() if kind_of(d) == "param"}
+
+    def require(expr, allowed, what, why):
+        for n in walk(expr):
+            bad = None
+            if isinstance(n, ast.Ref) and n.name not in allowed and n.name != "pi" and n.name in (
+                    set(flat.symbols) | {"t"}):
+                bad = "time" if n.name == "t" else f"{kind_of(flat.symbols[n.name])} '{n.name}'"
+            elif isinstance(n, ast.Call) and n.func in BUILTINS and BUILTINS[n.func].stimulus:
+                bad = f"the stimulus {n.func}()"
+            if bad:
+                errors.append(NotConstant(n.pos, f"{what} cannot depend on {bad}; {why}"))
+                return
+
+    for name, d in flat.symbols.items():
+        k = kind_of(d)
+        if k == "const":
+            require(d.value, consts, f"const '{name}'", "a const is fixed at compile time")
+        elif k == "param":
+            require(d.value, consts | params, f"the value of param '{name}'", "use a let")
+            if d.bounds:
+                for b in d.bounds:
+                    require(b, consts, f"the bounds of '{name}'", "bounds are fixed at compile time")
+        elif k == "state":
+            require(d.initial, consts | params, f"the initial value of '{name}'",
+                    "initial values may use params and consts")
+        elif k == "input" and d.default is not None:
+            require_no_signals(flat, d.default, f"the default of input '{name}'", errors)
+    for _, expr in expressions(flat):
+        for n in walk(expr):
+            if isinstance(n, ast.Call) and n.func in STATIC_ARGS:
+                for i in STATIC_ARGS[n.func]:
+                    if i < len(n.args):
+                        require(n.args[i], consts | params, f"argument {i + 1} of {n.func}()",
+                                "its breakpoints must be known before the run")
+    for e in flat.experiments:
+        for s in e.body:
+            if s.kind in ("duration", "sample", "set"):
+                what = {"duration": "the duration", "sample": "the sample interval",
+                        "set": f"the value set for '{s.target}'"}[s.kind]
+                require(s.value, consts, what, "experiment settings are fixed at compile time")
+            elif s.kind == "bind":
+                require_no_signals(flat, s.value, f"the binding of '{s.target}'", errors)
+
+
+def require_no_signals(flat, expr, what, errors):
+    """An input's value may use t, params, consts and stimuli, not the model's signals."""
+    for n in walk(expr):
+        if isinstance(n, ast.Ref) and n.name in flat.symbols and \
+                kind_of(flat.symbols[n.name]) in SIGNAL_KINDS:
+            errors.append(NotConstant(n.pos, f"{what} cannot depend on "
+                                      f"{kind_of(flat.symbols[n.name])} '{n.name}'; an input is "
+                                      "a function of time and params only"))
+            return
+
+
+def check_units(flat: FlatModel, errors: list) -> None:
+    """Every expression is dimensionally consistent."""
+    dims = Dims(flat, errors)
+    for name in flat.symbols:
+        dims.of_symbol(name)
+    for d in flat.derivatives.values():
+        st = flat.symbols.get(d.name)
+        if st is None or kind_of(st) != "state":
+            continue
+        got = dims.expr(d.value)
+        want = dims.of_symbol(d.name) / TIME
+        if got not in (ANY, BOOL) and got != want and isinstance(want, Dim):
+            errors.append(UnitMismatch(d.value.pos, f"the derivative of '{d.name}' must be in "
+                                       f"{want.describe()}, but this is {got.describe()}"))
+        elif got is BOOL:
+            errors.append(TypeMismatch(d.value.pos, "expected a quantity, got a condition"))
+    for e in flat.experiments:
+        for s in e.body:
+            if s.value is None:
+                continue
+            got = dims.expr(s.value)
+            if s.kind in ("duration", "sample"):
+                want = TIME
+            elif s.target in flat.symbols and kind_of(flat.symbols[s.target]) in ("param", "input"):
+                want = dims.of_symbol(s.target)
+                if is_bare_number(s.value):
+                    continue  # a bare number is in the target's declared unit
+            else:
+                continue
+            if got is BOOL:
+                errors.append(TypeMismatch(s.value.pos, "expected a quantity, got a condition"))
+            elif got is not ANY and isinstance(want, Dim) and got != want:
+                errors.append(UnitMismatch(s.value.pos, f"expected {want.describe()}, "
+                                           f"got {got.describe()}"))
+
+
+def is_bare_number(expr) -> bool:
+    """A number written without a unit (also negated)."""
+    if isinstance(expr, ast.Neg):
+        return is_bare_number(expr.operand)
+    return isinstance(expr, ast.Num) and " " not in expr.text
+
+
+class Dims:
+    """Dimension inference with memo; diagnostics go to ``errors``."""
+
+    def __init__(self, flat: FlatModel, errors: list):
+        self.flat = flat
+        self.errors = errors
+        self.memo: dict[str, object] = {}
+        self.consts: dict[str, float] = {}
+
+    def of_symbol(self, name: str):
+        if name in self.memo:
+            return self.memo[name]
+        d = self.flat.symbols.get(name)
+        if d is None:
+            return DIMENSIONLESS if name in ("pi",) else (TIME if name == "t" else ANY)
+        self.memo[name] = ANY  # guards against cycles (reported elsewhere)
+        k = kind_of(d)
+        value = {"input": getattr(d, "default", None), "state": getattr(d, "initial", None)}.get(
+            k, getattr(d, "value", None))
+        got = self.expr(value) if value is not None else (DIMENSIONLESS if d.unit is None else ANY)
+        ann = getattr(d, "unit", None)
+        if ann is not None:
+            result = ann.dim
+            if got is BOOL:
+                self.errors.append(TypeMismatch(value.pos, "expected a quantity, got a condition"))
+            elif got is not ANY and got != ann.dim and not is_bare_number(value):
+                self.errors.append(UnitMismatch(value.pos, f"'{name}' is declared in {ann.text}, "
+                                                f"{ann.dim.describe()}, but its value is "
+                                                f"{got.describe()}"))
+        else:
+            result = DIMENSIONLESS if got is ANY else got
+        if k == "param" and d.bounds and isinstance(result, Dim):
+            for b in d.bounds:
+                bd = self.expr(b)
+                if bd not in (ANY, BOOL) and not is_bare_number(b) and bd != result:
+                    self.errors.append(UnitMismatch(b.pos, f"the bound is {bd.describe()} but "
+                                                    f"'{name}' is {result.describe()}"))
+        self.memo[name] = result
+        return result
+
+    def expr(self, e):
+        """Dimension of e (a Dim, ANY or BOOL); records mismatches and goes on."""
+        try:
+            return self._dim(e)
+        except NmError as err:
+            self.errors.append(err)
+            return ANY
+
+    def _num_or_bool(self, e):
+        d = self._dim(e)
+        if d is BOOL:
+            raise TypeMismatch(e.pos, "expected a quantity, got a condition")
+        return d
+
+    def _dim(self, e):
+        if isinstance(e, ast.Num):
+            return ANY if e.value == 0 and e.dim.dimensionless else e.dim
+        if isinstance(e, ast.Str):
+            raise TypeMismatch(e.pos, "a string is only allowed as an argument of table()")
+        if isinstance(e, ast.Ref):
+            return self.of_symbol(e.name)
+        if isinstance(e, ast.Neg):
+            return self._num_or_bool(e.operand)
+        if isinstance(e, ast.BinOp):
+            return self._binop(e)
+        if isinstance(e, ast.Compare):
+            a, b = self._num_or_bool(e.left), self._num_or_bool(e.right)
+            if ANY not in (a, b) and a != b:
+                raise UnitMismatch(e.pos, f"cannot compare {a.describe()} and {b.describe()}")
+            return BOOL
+        if isinstance(e, ast.Logic):
+            for side in (e.left, e.right):
+                if side is not None and self._dim(side) is not BOOL:
+                    raise TypeMismatch(side.pos, f"'{e.op}' needs a condition, such as x > 0")
+            return BOOL
+        if isinstance(e, ast.If):
+            if self._dim(e.cond) is not BOOL:
+                raise TypeMismatch(e.cond.pos, "the condition of 'if' must be a comparison or logic")
+            a, b = self._num_or_bool(e.then), self._num_or_bool(e.other)
+            if ANY not in (a, b) and a != b:
+                raise UnitMismatch(e.pos, f"the branches of 'if' differ in units: "
+                                   f"{a.describe()} and {b.describe()}")
+            return b if a is ANY else a
+        if isinstance(e, ast.Call):
+            return self._call(e)
+        raise TypeError(f"unexpected node {e!r}")
+
+    def _binop(self, e):
+        a = self._num_or_bool(e.left)
+        if e.op == "^":
+            b = self._num_or_bool(e.right)
+            if b not in (ANY,) and b != DIMENSIONLESS:
+                raise UnitMismatch(e.right.pos, f"an exponent must be dimensionless, "
+                                   f"got {b.describe()}")
+            if a is ANY or a == DIMENSIONLESS:
+                return a
+            try:
+                k = evaluate(e.right, self.const_env())
+            except (NotConstantError, ArithmeticError, ValueError):
+                raise UnitMismatch(e.right.pos, f"the exponent of {a.describe()} must be a "
+                                   "constant number") from None
+            return a ** Fraction(k).limit_denominator(1000)
+        b = self._num_or_bool(e.right)
+        if e.op in "+-":
+            if a is ANY:
+                return b
+            if b is ANY or a == b:
+                return a
+            verb = "add" if e.op == "+" else "subtract"
+            raise UnitMismatch(e.pos, f"cannot {verb} {a.describe()} and {b.describe()}")
+        if ANY in (a, b):
+            return ANY
+        return a * b if e.op == "*" else a / b
+
+    def const_env(self) -> dict:
+        if not self.consts:
+            env = {}
+            for n, d in self.flat.symbols.items():
+                if kind_of(d) == "const":
+                    try:
+                        env[n] = evaluate(d.value, env) * (d.unit.scale if d.unit and is_bare_number(d.value) else 1.0)
+                    except (NotConstantError, ArithmeticError, ValueError):
+                        pass
+            self.consts = env
+        return self.consts
+
+    def _call(self, e):
+        b = BUILTINS.get(e.func)
+        if b is None or not b.min_args <= len(e.args) <= b.max_args:
+            return ANY  # reported by check_names / check_calls
+        if e.func == "table":
+            return DIMENSIONLESS
+        args = [self._num_or_bool(a) for a in e.args]
+
+        def need(i, want, what):
+            if args[i] is not ANY and args[i] != want:
+                raise UnitMismatch(e.args[i].pos, f"{e.func}() needs {what} as argument {i + 1}, "
+                                   f"got {args[i].describe()}")
+
+        def same(idx):
+            ds = [args[i] for i in idx if args[i] is not ANY]
+            for i in idx:
+                if args[i] is not ANY and args[i] != ds[0]:
+                    raise UnitMismatch(e.args[i].pos, f"{e.func}() needs its arguments in one "
+                                       f"unit: {ds[0].describe()} and {args[i].describe()}")
+            return ds[0] if ds else ANY
+
+        rule = b.rule
+        if rule == "dimensionless":
+            need(0, DIMENSIONLESS, "a dimensionless number")
+            return DIMENSIONLESS
+        if rule == "sqrt":
+            return args[0] if args[0] is ANY else args[0] ** Fraction(1, 2)
+        if rule == "same":
+            return same(range(len(args)))
+        if rule == "sign":
+            return DIMENSIONLESS
+        if rule == "atan2":
+            same((0, 1))
+            return DIMENSIONLESS
+        if rule == "pow":
+            return self._binop(ast.BinOp(e.pos, "^", e.args[0], e.args[1]))
+        if rule == "step":
+            need(0, TIME, "a time")
+            return args[1]
+        if rule == "pulse":
+            need(0, TIME, "a time")
+            need(1, TIME, "a time")
+            return args[2]
+        if rule == "ramp":
+            need(0, TIME, "a time")
+            need(1, TIME, "a time")
+            return same((2, 3))
+        if rule == "sine":
+            need(0, FREQUENCY, "a frequency")
+            if len(args) == 3:
+                need(2, DIMENSIONLESS, "a phase in rad")
+            return args[1]
+        if rule == "noise":
+            need(1, TIME, "a time")
+            need(2, DIMENSIONLESS, "a whole number (the seed)")
+            return args[0]
+        raise TypeError(rule)
+
+
+RULES = (check_names, check_derivatives, check_calls, check_cycles, check_static, check_units)
+
+
+def check(flat: FlatModel, errors: list) -> None:
+    """Run every rule; names first, so later rules see only known names."""
+    for rule in RULES:
+        before = len(errors)
+        rule(flat, errors)
+        if rule is check_names and len(errors) > before:
+            return  # the remaining rules would repeat the same unknown names

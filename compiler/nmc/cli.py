@@ -1,0 +1,158 @@
+"""The nmc command: check, compile, build and run .nm models.
+
+Model errors are printed as diagnostics (file:line:col, the line, a caret)
+with exit code 1; a Python traceback here is a bug in nmc.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import os
+import shlex
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from . import __version__
+from .diagnostics import NmErrors, render
+from .pipeline import compile_to_c, front_end
+
+EXIT_MODEL_ERROR = 1
+EXIT_USAGE = 2
+
+
+class DriverError(Exception):
+    """A problem outside the model: a missing file, no runtime, a failed link."""
+
+
+def _read(path: str) -> str:
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except OSError as e:
+        raise DriverError(f"cannot read '{path}': {e.strerror}") from None
+    except UnicodeDecodeError:
+        raise DriverError(f"'{path}' is not UTF-8 text") from None
+
+
+def _report(err: NmErrors, path: str, text: str) -> None:
+    for e in err.errors:
+        print(render(e, {path: text}), file=sys.stderr)
+    n = len(err.errors)
+    print(f"{n} error{'s' if n != 1 else ''} in {path}", file=sys.stderr)
+
+
+def runtime_link_flags() -> list[str]:
+    """Compiler and linker flags for libnmrt: from $NM_BUILD_DIR, the source
+    tree's build/ directory, or an installed prefix (nmrt-link.txt is
+    written by CMake at configure time)."""
+    candidates = []
+    if os.environ.get("NM_BUILD_DIR"):
+        candidates.append(Path(os.environ["NM_BUILD_DIR"]))
+    repo = Path(__file__).resolve().parents[2]
+    candidates.append(repo / "build")
+    candidates += [Path(sys.prefix) / "share" / "nm", Path("/usr/local/share/nm")]
+    for c in candidates:
+        f = c / "nmrt-link.txt"
+        if f.is_file():
+            return shlex.split(f.read_text())
+    raise DriverError("libnmrt not found: build the project first (cmake -S . -B build && "
+                      "cmake --build build), or set NM_BUILD_DIR to its build directory")
+
+
+def build_executable(c_file: Path, exe: Path) -> None:
+    """Compile and link one generated model against libnmrt."""
+    cc = os.environ.get("CC", "cc")
+    cmd = [cc, "-std=c99", "-O2", "-Wall", "-Wextra", "-o", str(exe), str(c_file)] + runtime_link_flags()
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise DriverError("internal error: the generated C did not compile (please report this "
+                          "with the model):\n" + proc.stderr.strip())
+
+
+def _compile(path: str):
+    text = _read(path)
+    try:
+        return compile_to_c(text, path)
+    except NmErrors as e:
+        _report(e, path, text)
+        raise SystemExit(EXIT_MODEL_ERROR) from None
+
+
+def cmd_check(args) -> int:
+    text = _read(args.file)
+    try:
+        ir = front_end(text, args.file)
+    except NmErrors as e:
+        _report(e, args.file, text)
+        return EXIT_MODEL_ERROR
+    print(f"{args.file}: ok: model {ir.name}, {len(ir.states)} states, {len(ir.params)} params, "
+          f"{len(ir.inputs)} inputs, {len(ir.lets)} lets, {len(ir.experiments)} experiments")
+    return 0
+
+
+def cmd_compile(args) -> int:
+    ir, c = _compile(args.file)
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    target = out / f"{ir.name}.c"
+    target.write_text(c)
+    print(target)
+    return 0
+
+
+def cmd_build(args) -> int:
+    ir, c = _compile(args.file)
+    exe = Path(args.output) if args.output else Path(ir.name)
+    with tempfile.TemporaryDirectory() as tmp:
+        c_file = Path(tmp) / f"{ir.name}.c"
+        c_file.write_text(c)
+        build_executable(c_file, exe)
+    print(exe)
+    return 0
+
+
+def cmd_run(args) -> int:
+    ir, c = _compile(args.file)
+    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "nm"
+    key = hashlib.sha256((c + " ".join(runtime_link_flags())).encode()).hexdigest()[:16]
+    exe = cache / f"{ir.name}-{key}"
+    if not exe.exists():
+        cache.mkdir(parents=True, exist_ok=True)
+        c_file = cache / f"{ir.name}-{key}.c"
+        c_file.write_text(c)
+        build_executable(c_file, exe)
+    sys.stdout.flush()
+    return subprocess.run([str(exe)] + args.sim_args).returncode
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``nmc`` command."""
+    p = argparse.ArgumentParser(prog="nmc", description="nm model compiler")
+    p.add_argument("--version", action="version", version=f"nmc {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("check", help="check a model and report every error")
+    s.add_argument("file")
+    s.set_defaults(func=cmd_check)
+    s = sub.add_parser("compile", help="write the model's C source")
+    s.add_argument("file")
+    s.add_argument("-o", "--output", default=".", help="directory for MODEL.c")
+    s.set_defaults(func=cmd_compile)
+    s = sub.add_parser("build", help="compile and link the model's simulator")
+    s.add_argument("file")
+    s.add_argument("-o", "--output", help="executable (default: the model's name)")
+    s.set_defaults(func=cmd_build)
+    s = sub.add_parser("run", help="build (cached) and run; later arguments go to the simulator")
+    s.add_argument("file")
+    s.add_argument("sim_args", nargs=argparse.REMAINDER)
+    s.set_defaults(func=cmd_run)
+    args = p.parse_args(argv)
+    try:
+        return args.func(args)
+    except DriverError as e:
+        print(f"nmc: error: {e}", file=sys.stderr)
+        return EXIT_MODEL_ERROR
+
+
+if __name__ == "__main__":
+    sys.exit(main())

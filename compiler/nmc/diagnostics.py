@@ -1,0 +1,132 @@
+"""Source positions and the compiler's diagnostics.
+
+Every mistake in a model is an ``NmError`` subclass with a stable code and a
+message it writes itself; ``render`` prints it as
+``file:line:col: error: ...`` followed by the source line and a caret under
+the span. The driver collects several, sorted by position, before stopping.
+"""
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class SourcePos:
+    """One-based position and span of a construct in a .nm file."""
+
+    file: str
+    line: int
+    col: int
+    end_line: int
+    end_col: int
+
+    @staticmethod
+    def from_meta(file: str, meta) -> "SourcePos":
+        """From a lark ``meta`` or ``Token`` (both carry line/column/end_*)."""
+        return SourcePos(file, meta.line, meta.column, meta.end_line, meta.end_column)
+
+    def short(self) -> str:
+        return f"{self.file}:{self.line}"
+
+    def __str__(self) -> str:
+        return f"{self.file}:{self.line}:{self.col}"
+
+
+class NmError(Exception):
+    """A diagnostic about a model. Subclasses set ``code``."""
+
+    code = "E000"
+
+    def __init__(self, pos: SourcePos | None, message: str, note: str | None = None):
+        super().__init__(message)
+        self.pos = pos
+        self.message = message
+        self.note = note
+
+    def sort_key(self):
+        p = self.pos
+        return (p.file, p.line, p.col) if p else ("", 0, 0)
+
+
+class NmSyntaxError(NmError):
+    code = "E001"
+
+
+class UnknownName(NmError):
+    code = "E002"
+
+
+class DuplicateName(NmError):
+    code = "E003"
+
+
+class UnitMismatch(NmError):
+    code = "E004"
+
+
+class NotAState(NmError):
+    code = "E005"
+
+
+class MissingDerivative(NmError):
+    code = "E006"
+
+
+class DependencyCycle(NmError):
+    code = "E007"
+
+
+class ArgumentError(NmError):
+    code = "E008"
+
+
+class ShadowsBuiltin(NmError):
+    code = "E009"
+
+
+class NotConstant(NmError):
+    code = "E010"
+
+
+class FileError(NmError):
+    code = "E011"
+
+
+class TypeMismatch(NmError):
+    code = "E012"
+
+
+class NmErrors(Exception):
+    """Several diagnostics at once, sorted by position."""
+
+    def __init__(self, errors: list[NmError]):
+        self.errors = sorted(errors, key=NmError.sort_key)
+        super().__init__("\n".join(e.message for e in self.errors))
+
+
+def did_you_mean(name: str, candidates) -> str:
+    """`` (did you mean 'x'?)`` for the closest candidate, or ''."""
+    close = difflib.get_close_matches(name, sorted(set(candidates)), n=1, cutoff=0.6)
+    return f" (did you mean '{close[0]}'?)" if close else ""
+
+
+def render(err: NmError, sources: dict[str, str]) -> str:
+    """``file:line:col: error: message``, the source line, and a caret."""
+    if err.pos is None:
+        out = f"error: {err.message}"
+    else:
+        p = err.pos
+        out = f"{p}: error: {err.message}"
+        text = sources.get(p.file)
+        if text is not None:
+            lines = text.splitlines()
+            if 1 <= p.line <= len(lines):
+                src = lines[p.line - 1].expandtabs(1)
+                width = (p.end_col - p.col) if p.end_line == p.line else len(src) - p.col + 1
+                width = max(1, width)
+                gutter = f"{p.line:5d} | "
+                out += f"\n{gutter}{src}\n{' ' * (len(gutter) - 2)}| {' ' * (p.col - 1)}{'^' * width}"
+    if err.note:
+        out += f"\n  note: {err.note}"
+    return out

@@ -1,0 +1,186 @@
+"""Emit: IR -> C source that fills one ``nm_model`` for libnmrt.
+
+Expressions are printed by ``Emitter.expr``, one method per node type,
+without simplification; the file's structure is the Jinja2 template
+``templates/model.c.j2``. Generated names say what they are: ``P_Kp``
+(param), ``S_theta`` (state), ``U_push`` (input), ``V_reflex`` (let).
+"""
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import jinja2
+
+from . import __version__, ast
+from .builtins import BUILTINS
+from .elaborate import walk
+from .ir import IRModel, Quantity, TableRef
+from .units import PREFIXES, SYMBOLS
+
+_PREFIX = {"param": "P_", "state": "S_", "input": "U_", "let": "V_", "output": "O_"}
+_KIND = {"state": "NM_SIGNAL_STATE", "input": "NM_SIGNAL_INPUT", "let": "NM_SIGNAL_LET",
+         "output": "NM_SIGNAL_OUTPUT"}
+_CMP = {"<": "<", "<=": "<=", ">": ">", ">=": ">=", "==": "==", "!=": "!="}
+
+
+def c_string(text: str) -> str:
+    """A C string literal; non-ASCII characters (µ) as octal UTF-8 bytes."""
+    out = []
+    for ch in text:
+        if ch in '\\"':
+            out.append("\\" + ch)
+        elif ch == "\n":
+            out.append("\\n")
+        elif ch.isascii() and ch.isprintable():
+            out.append(ch)
+        else:
+            out.extend(f"\\{b:03o}" for b in ch.encode())
+    return '"' + "".join(out) + '"'
+
+
+def c_number(value: float) -> str:
+    """A double literal that reads back to exactly value."""
+    if math.isinf(value):
+        return "HUGE_VAL" if value > 0 else "(-HUGE_VAL)"
+    text = repr(float(value))
+    return f"({text})" if value < 0 else text
+
+
+class Emitter:
+    """Knows the IR's names and prints expressions as C."""
+
+    def __init__(self, ir: IRModel):
+        self.ir = ir
+        self.c_names: dict[tuple, str] = {}
+        taken = set()
+        for q in ir.params + ir.signals:
+            base = _PREFIX[q.kind] + re.sub(r"[^A-Za-z0-9_]", "_", q.name)
+            cname, k = base, 2
+            while cname in taken:
+                cname, k = f"{base}_{k}", k + 1
+            taken.add(cname)
+            self.c_names[(q.kind, q.name)] = cname
+        self.by_name = {q.name: q for q in ir.signals}
+        self.by_name.update({q.name: q for q in ir.params})
+        self.signal_index = {q.name: i for i, q in enumerate(ir.signals)}
+        self.param_idx = {q.name: i for i, q in enumerate(ir.params)}
+
+    # ---- names and tables
+    def name(self, q: Quantity) -> str:
+        return self.c_names[(q.kind, q.name)]
+
+    def num(self, v: float) -> str:
+        return c_number(v)
+
+    def where(self, q: Quantity) -> str:
+        return c_string(f"{Path(q.pos.file).name}:{q.pos.line}")
+
+    def kind(self, q: Quantity) -> str:
+        return _KIND[q.kind]
+
+    def signal_indices(self, names) -> list:
+        return [self.signal_index[n] for n in names]
+
+    def param_index(self, name: str) -> int:
+        return self.param_idx[name]
+
+    def bindings(self, q: Quantity) -> list:
+        """(experiment index, name, expr) for each experiment that binds input q."""
+        return [(i, e.name, e.binds[q.name]) for i, e in enumerate(self.ir.experiments)
+                if q.name in e.binds]
+
+    # ---- expressions
+    def expr(self, e) -> str:
+        return getattr(self, "_" + type(e).__name__)(e)
+
+    def _Num(self, e):
+        return c_number(e.value)
+
+    def _Ref(self, e):
+        if e.name == "t":
+            return "t"
+        if e.name == "pi":
+            return c_number(math.pi)
+        q = self.by_name[e.name]
+        return self.name(q) if q.kind != "output" else self.expr(q.value)
+
+    def _Neg(self, e):
+        return f"(-{self.expr(e.operand)})"
+
+    def _BinOp(self, e):
+        a, b = self.expr(e.left), self.expr(e.right)
+        if e.op == "^":
+            return f"pow({a}, {b})"
+        return f"({a} {e.op} {b})"
+
+    def _Compare(self, e):
+        return f"({self.expr(e.left)} {_CMP[e.op]} {self.expr(e.right)})"
+
+    def _Logic(self, e):
+        if e.op == "not":
+            return f"(!{self.expr(e.left)})"
+        op = "&&" if e.op == "and" else "||"
+        return f"({self.expr(e.left)} {op} {self.expr(e.right)})"
+
+    def _If(self, e):
+        return f"({self.expr(e.cond)} ? {self.expr(e.then)} : {self.expr(e.other)})"
+
+    def _TableRef(self, e):
+        return f"nm_table_at(&table{e.index}, t)"
+
+    def _Call(self, e):
+        b = BUILTINS[e.func]
+        args = [self.expr(a) for a in e.args]
+        if e.func in ("step", "pulse", "noise"):
+            args = ["ev", "t"] + args
+        elif e.func in ("ramp",):
+            args = ["t"] + args
+        elif e.func == "sine":
+            args = ["t"] + args + (["0.0"] if len(args) == 2 else [])
+        return f"{b.c_name}({', '.join(args)})"
+
+    # ---- breakpoints
+    def breaks(self, expr) -> list:
+        """C statements lowering b to the next corner of each stimulus in expr."""
+        lines = []
+        for n in walk(expr):
+            if isinstance(n, TableRef):
+                lines.append(f"b = nm_break_table(&table{n.index}, t, b);")
+            elif isinstance(n, ast.Call) and n.func in ("step", "pulse", "ramp", "noise"):
+                a = [self.expr(x) for x in n.args]
+                if n.func == "step":
+                    corners = [a[0]]
+                elif n.func == "pulse":
+                    corners = [a[0], f"{a[0]} + {a[1]}"]
+                elif n.func == "ramp":
+                    corners = [a[0], a[1]]
+                else:
+                    lines.append(f"b = nm_break_noise(t, {a[1]}, b);")
+                    continue
+                lines.extend(f"b = nm_break_at(t, {c}, b);" for c in corners)
+        return lines
+
+    def global_breaks(self) -> list:
+        lines = []
+        for q in self.ir.states:
+            lines += self.breaks(q.deriv)
+        for q in self.ir.lets + self.ir.outputs:
+            lines += self.breaks(q.value)
+        return list(dict.fromkeys(lines))
+
+
+_ENV = jinja2.Environment(loader=jinja2.FileSystemLoader(str(Path(__file__).parent / "templates")),
+                          undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
+                          trim_blocks=False, lstrip_blocks=False, autoescape=False)
+_ENV.filters["c_str"] = c_string
+
+
+def emit_c(ir: IRModel) -> str:
+    """The C source of ir's simulator."""
+    units = [(sym, scale, dim) for sym, (scale, dim) in SYMBOLS.items()]
+    prefixes = [(p, 10.0 ** e) for p, e in PREFIXES.items()]
+    return _ENV.get_template("model.c.j2").render(
+        m=ir, c=Emitter(ir), file_name=Path(ir.file).name, version=__version__,
+        units=units, prefixes=prefixes)

@@ -1,0 +1,264 @@
+"""IR: the flat, ordered, SI-valued model that the emitter prints.
+
+Lowering evaluates consts, puts params and lets in dependency order, turns
+bare numbers into the unit their declaration names, loads recorded tables,
+and resolves experiments (variants merged) into settings, bindings and
+recordings. IR nodes keep the position of the source they came from.
+"""
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from . import ast
+from .check import Dims, dependency_graph, is_bare_number
+from .diagnostics import FileError, NmError, NotConstant, SourcePos
+from .elaborate import FlatModel, kind_of, map_expr, walk
+from .evaluate import NotConstantError, evaluate
+from .units import DIMENSIONLESS, Dim, parse_unit
+
+DEFAULT_DURATION = 1.0  # s, for a model without experiments
+
+
+@dataclass(frozen=True)
+class TableRef(ast.Expr):
+    """table("file", "column") after loading: an index into IRModel.tables."""
+
+    index: int
+
+
+@dataclass
+class Table:
+    path: str
+    column: str
+    t: list
+    v: list
+
+
+@dataclass
+class Quantity:
+    """A param, state, input, let or output in the IR."""
+
+    name: str
+    pos: SourcePos
+    kind: str
+    dim: Dim
+    unit: str            # SI unit text shown to users
+    value: ast.Expr | None = None   # param default, state initial, input default, let/output value
+    deriv: ast.Expr | None = None   # states
+    lo: float = -math.inf
+    hi: float = math.inf
+    doc: str = ""
+
+
+@dataclass
+class Experiment:
+    name: str
+    base: str | None
+    duration: float
+    sample: float
+    sets: list            # [(param name, SI value)]
+    binds: dict           # input name -> Expr
+    record: list          # signal names
+
+
+@dataclass
+class IRModel:
+    name: str
+    title: str
+    file: str
+    params: list = field(default_factory=list)   # dependency order
+    states: list = field(default_factory=list)
+    inputs: list = field(default_factory=list)
+    lets: list = field(default_factory=list)     # dependency order
+    outputs: list = field(default_factory=list)  # output quantities with their own expression
+    declared_outputs: list = field(default_factory=list)  # signal names
+    experiments: list = field(default_factory=list)
+    tables: list = field(default_factory=list)
+
+    @property
+    def signals(self) -> list:
+        """States, inputs, lets, outputs: the order of nm_model.signals."""
+        return self.states + self.inputs + self.lets + self.outputs
+
+
+def _topological(graph: dict) -> list:
+    order, seen = [], set()
+
+    def visit(n):
+        if n in seen:
+            return
+        seen.add(n)
+        for m in graph.get(n, ()):
+            visit(m)
+        order.append(n)
+
+    for n in graph:
+        visit(n)
+    return order
+
+
+def declared_scale(decl) -> float:
+    """SI value of one unit of a declaration's unit: its ``: UNIT``, or the
+    unit of its value when that is a single number with a unit."""
+    if getattr(decl, "unit", None) is not None:
+        return decl.unit.scale
+    v = getattr(decl, "value", None)
+    while isinstance(v, ast.Neg):
+        v = v.operand
+    if isinstance(v, ast.Num) and " " in v.text:
+        return parse_unit(v.text.split(" ", 1)[1])[0]
+    return 1.0
+
+
+def unit_text(decl, dim: Dim) -> str:
+    """The declared unit when it is already SI (rad, N*m/rad), else the SI unit of dim."""
+    ann = getattr(decl, "unit", None)
+    if ann is not None and ann.scale == 1.0:
+        return ann.text
+    v = getattr(decl, "value", None) if ann is None else None
+    if isinstance(v, ast.Num) and " " in v.text:
+        text = v.text.split(" ", 1)[1]
+        if parse_unit(text)[0] == 1.0:
+            return text
+    return dim.unit_text()
+
+
+def lower(flat: FlatModel, errors: list[NmError]) -> IRModel:
+    """Flat, checked model -> IR. Appends diagnostics (bad tables, math
+    errors in constants) to errors."""
+    ir = IRModel(flat.name, flat.title, flat.file)
+    dims = Dims(flat, errors)
+    consts: dict[str, float] = {}
+    for name in _topological(dependency_graph(flat, "const")):
+        d = flat.symbols[name]
+        consts[name] = _const(d.value, consts, errors) * (declared_scale(d) if is_bare_number(d.value) else 1.0)
+    tables: dict[tuple, int] = {}
+
+    def fold(expr):
+        """Consts become numbers; tables are loaded."""
+        def node(n):
+            if isinstance(n, ast.Ref) and n.name in consts:
+                return ast.Num(n.pos, consts[n.name], dims.of_symbol(n.name), str(consts[n.name]))
+            if isinstance(n, ast.Call) and n.func == "table":
+                return _table(n, flat.file, ir, tables, errors)
+            return n
+        return map_expr(expr, node)
+
+    def value(decl, expr):
+        """A declaration's value; a bare number is in the declared unit."""
+        if is_bare_number(expr):
+            scale = declared_scale(decl)
+            if scale != 1.0:
+                return ast.Num(expr.pos, _const(expr, {}, errors) * scale, DIMENSIONLESS, "")
+        return fold(expr)
+
+    def quantity(name, kind, expr_value):
+        d = flat.symbols[name]
+        dim = dims.of_symbol(name)
+        dim = dim if isinstance(dim, Dim) else DIMENSIONLESS
+        return Quantity(name, d.pos, kind, dim, unit_text(d, dim), expr_value, doc=getattr(d, "doc", ""))
+
+    for name in _topological(dependency_graph(flat, "param")):
+        d = flat.symbols[name]
+        q = quantity(name, "param", value(d, d.value))
+        if d.bounds:
+            scale = declared_scale(d)
+            lo, hi = (_const(b, consts, errors) * (scale if is_bare_number(b) else 1.0) for b in d.bounds)
+            if lo > hi:
+                errors.append(NotConstant(d.bounds[0].pos, f"the bounds of '{name}' are reversed"))
+            q.lo, q.hi = lo, hi
+        ir.params.append(q)
+    for name, d in flat.symbols.items():
+        k = kind_of(d)
+        if k == "state":
+            q = quantity(name, "state", value(d, d.initial))
+            q.deriv = fold(flat.derivatives[name].value)
+            ir.states.append(q)
+        elif k == "input":
+            default = value(d, d.default) if d.default is not None else ast.Num(d.pos, 0.0, DIMENSIONLESS, "0")
+            ir.inputs.append(quantity(name, "input", default))
+    for name in _topological(dependency_graph(flat, "let")):
+        d = flat.symbols[name]
+        ir.lets.append(quantity(name, "let", value(d, d.value)))
+    for o in flat.outputs:
+        if o.value is not None:
+            ir.outputs.append(quantity(o.name, "output", fold(o.value)))
+            ir.declared_outputs.append(o.name)
+        elif o.name not in ir.declared_outputs:
+            ir.declared_outputs.append(o.name)
+    for e in flat.experiments:
+        ir.experiments.append(_experiment(e, flat, consts, value, fold, errors))
+    return ir
+
+
+def _const(expr, env, errors) -> float:
+    try:
+        return evaluate(expr, env)
+    except NotConstantError as e:
+        errors.append(NotConstant(e.node.pos, "this must be a constant"))
+    except (ArithmeticError, ValueError) as e:
+        errors.append(NotConstant(expr.pos, f"cannot evaluate this constant: {e}"))
+    return 0.0
+
+
+def _experiment(e, flat, consts, value, fold, errors) -> Experiment:
+    duration = sample = None
+    sets, binds, record = {}, {}, []
+    for s in e.body:
+        if s.kind == "duration":
+            duration = _const(s.value, consts, errors)
+        elif s.kind == "sample":
+            sample = _const(s.value, consts, errors)
+        elif s.kind == "set":
+            d = flat.symbols[s.target]
+            v = s.value
+            sets[s.target] = _const(v, consts, errors) * (declared_scale(d) if is_bare_number(v) else 1.0)
+        elif s.kind == "bind":
+            binds[s.target] = value(flat.symbols[s.target], s.value)
+        elif s.kind == "record":
+            record = [n for n, _ in s.names]  # a later record list replaces an earlier one
+    for stmt_kind, v in (("duration", duration), ("sample", sample)):
+        if v is not None and not v > 0:
+            pos = next(s.value.pos for s in e.body if s.kind == stmt_kind)
+            errors.append(NotConstant(pos, f"the {stmt_kind} must be positive"))
+    duration = duration if duration and duration > 0 else DEFAULT_DURATION
+    sample = sample if sample and sample > 0 else duration / 1000.0
+    return Experiment(e.name, e.base, duration, sample, list(sets.items()), binds, record)
+
+
+def _table(call, model_file, ir, cache, errors):
+    path_node, col_node = call.args
+    path = Path(model_file).parent / path_node.value
+    key = (str(path), col_node.value)
+    if key not in cache:
+        try:
+            with open(path, newline="") as f:
+                rows = [r for r in csv.reader(f) if r and not r[0].lstrip().startswith("#")]
+        except OSError as ex:
+            errors.append(FileError(path_node.pos, f"cannot read table '{path_node.value}': "
+                                    f"{ex.strerror}"))
+            return TableRef(call.pos, -1)
+        header = [h.strip() for h in rows[0]] if rows else []
+        for want, node in (("t", path_node), (col_node.value, col_node)):
+            if want not in header:
+                errors.append(FileError(node.pos, f"table '{path_node.value}' has no column "
+                                        f"'{want}' (columns: {', '.join(header)})"))
+                return TableRef(call.pos, -1)
+        ti, vi = header.index("t"), header.index(col_node.value)
+        try:
+            ts = [float(r[ti]) for r in rows[1:]]
+            vs = [float(r[vi]) for r in rows[1:]]
+        except (ValueError, IndexError):
+            errors.append(FileError(path_node.pos, f"table '{path_node.value}' has a row that is "
+                                    "not numbers"))
+            return TableRef(call.pos, -1)
+        if not ts or any(b <= a for a, b in zip(ts, ts[1:])):
+            errors.append(FileError(path_node.pos, f"table '{path_node.value}': its t column "
+                                    "must be non-empty and strictly increasing"))
+            return TableRef(call.pos, -1)
+        cache[key] = len(ir.tables)
+        ir.tables.append(Table(str(path), col_node.value, ts, vs))
+    return TableRef(call.pos, cache[key])

@@ -1,0 +1,315 @@
+"""Parse: .nm text -> ``ast.Module``, with a ``SourcePos`` on every node.
+
+The grammar is ``dsl/nm.lark`` (LALR, contextual lexer). Lark's exceptions
+are turned into ``NmSyntaxError`` with a message that says what was expected
+in the user's words, never lark's token names.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+import lark
+from lark import Token, Transformer, v_args
+
+from . import ast
+from .diagnostics import NmSyntaxError, SourcePos
+from .units import DIMENSIONLESS, UnitError, parse_unit
+
+GRAMMAR = Path(__file__).resolve().parents[2] / "dsl" / "nm.lark"
+
+# What a user would call each terminal, for "expected ..." messages.
+_TOKEN_WORDS = {
+    "NAME": "a name", "NUMBER": "a number", "STRING": "a string", "UNIT": "a unit",
+    "DERIV": "a derivative", "_NL": "end of line", "$END": "end of file",
+    "LPAR": "'('", "RPAR": "')'", "LSQB": "'['", "RSQB": "']'", "LBRACE": "'{'",
+    "RBRACE": "'}'", "COMMA": "','", "EQUAL": "'='", "COLON": "':'", "SEMICOLON": "';'",
+    "CMPOP": "a comparison", "ADDOP": "'+' or '-'", "MULOP": "'*' or '/'",
+    "CIRCUMFLEX": "'^'", "MINUS": "'-'", "PLUS": "'+'", "DOT": "'.'",
+}
+
+
+class _ParenNewlines:
+    """Post-lexer: a newline inside ( ) or [ ] continues the statement."""
+
+    always_accept = ()
+
+    def process(self, stream):
+        depth = 0
+        for tok in stream:
+            if tok.type in ("LPAR", "LSQB"):
+                depth += 1
+            elif tok.type in ("RPAR", "RSQB"):
+                depth = max(0, depth - 1)
+            elif tok.type == "_NL" and depth:
+                continue
+            yield tok
+
+
+@lru_cache(maxsize=1)
+def _parser() -> lark.Lark:
+    return lark.Lark(GRAMMAR.read_text(), parser="lalr", lexer="contextual",
+                     propagate_positions=True, maybe_placeholders=True,
+                     postlex=_ParenNewlines())
+
+
+def _describe_token(tok: Token) -> str:
+    if tok.type == "$END":
+        return "end of file"
+    if tok.type == "_NL":
+        return "end of line"
+    return f"'{tok.value}'"
+
+
+def _expected(names) -> str:
+    words = []
+    for n in sorted(names):
+        w = _TOKEN_WORDS.get(n)
+        if w is None:
+            w = f"'{n.lower()}'" if n.isupper() and n.isalpha() else n
+        if w not in words:
+            words.append(w)
+    if len(words) > 6:
+        words = words[:6] + ["..."]
+    return ", ".join(words)
+
+
+class _Build(Transformer):
+    """lark tree -> ast nodes."""
+
+    def __init__(self, file: str):
+        super().__init__()
+        self.file = file
+
+    def _pos(self, meta) -> SourcePos:
+        return SourcePos.from_meta(self.file, meta)
+
+    def _tpos(self, tok: Token) -> SourcePos:
+        return SourcePos(self.file, tok.line, tok.column, tok.end_line, tok.end_column)
+
+    # ---- expressions
+    @v_args(meta=True)
+    def quantity(self, meta, items):
+        num, unit = items
+        value = float(num)
+        if unit is None:
+            return ast.Num(self._pos(meta), value, DIMENSIONLESS, str(num))
+        try:
+            scale, dim = parse_unit(str(unit))
+        except UnitError as e:
+            p = self._tpos(unit)
+            raise NmSyntaxError(SourcePos(p.file, p.line, p.col + e.offset, p.line, p.end_col),
+                                str(e)) from None
+        return ast.Num(self._pos(meta), value * scale, dim, f"{num} {unit}")
+
+    @v_args(meta=True)
+    def ref(self, meta, items):
+        return ast.Ref(self._pos(meta), ".".join(str(t) for t in items))
+
+    @v_args(meta=True)
+    def string(self, meta, items):
+        return ast.Str(self._pos(meta), str(items[0])[1:-1])
+
+    @v_args(meta=True)
+    def call(self, meta, items):
+        name, *rest = items
+        args, kwargs = [], []
+        for a in rest:
+            if a is None:
+                continue
+            if isinstance(a, tuple):
+                kwargs.append(a)
+            else:
+                args.append(a)
+        return ast.Call(self._pos(meta), str(name), tuple(args), tuple(kwargs))
+
+    @v_args(meta=True)
+    def kwarg(self, meta, items):
+        name, value = items
+        return (str(name), value, self._tpos(name))
+
+    @v_args(meta=True)
+    def binop(self, meta, items):
+        left, op, right = items
+        return ast.BinOp(self._pos(meta), str(op), left, right)
+
+    @v_args(meta=True)
+    def pow(self, meta, items):
+        return ast.BinOp(self._pos(meta), "^", items[0], items[1])
+
+    @v_args(meta=True)
+    def neg(self, meta, items):
+        return ast.Neg(self._pos(meta), items[0])
+
+    @v_args(meta=True)
+    def compare(self, meta, items):
+        left, op, right = items
+        return ast.Compare(self._pos(meta), str(op), left, right)
+
+    @v_args(meta=True)
+    def and_op(self, meta, items):
+        return ast.Logic(self._pos(meta), "and", items[0], items[1])
+
+    @v_args(meta=True)
+    def or_op(self, meta, items):
+        return ast.Logic(self._pos(meta), "or", items[0], items[1])
+
+    @v_args(meta=True)
+    def not_op(self, meta, items):
+        return ast.Logic(self._pos(meta), "not", items[0], None)
+
+    @v_args(meta=True)
+    def if_expr(self, meta, items):
+        return ast.If(self._pos(meta), *items)
+
+    # ---- declarations
+    def unit_ann(self, items):
+        tok = items[0]
+        try:
+            scale, dim = parse_unit(str(tok))
+        except UnitError as e:
+            p = self._tpos(tok)
+            raise NmSyntaxError(SourcePos(p.file, p.line, p.col + e.offset, p.line, p.end_col),
+                                str(e)) from None
+        return ast.UnitAnn(self._tpos(tok), str(tok), scale, dim)
+
+    def bounds(self, items):
+        return (items[0], items[1])
+
+    @staticmethod
+    def _doc(tok) -> str:
+        return str(tok)[1:-1] if tok is not None else ""
+
+    @v_args(meta=True)
+    def param_decl(self, meta, items):
+        name, value, unit, bounds, doc = items
+        return ast.Param(self._tpos(name), str(name), value, unit, bounds, self._doc(doc))
+
+    @v_args(meta=True)
+    def const_decl(self, meta, items):
+        name, value, unit = items
+        return ast.Const(self._tpos(name), str(name), value, unit)
+
+    @v_args(meta=True)
+    def input_decl(self, meta, items):
+        name, unit, default, doc = items
+        return ast.Input(self._tpos(name), str(name), unit, default, self._doc(doc))
+
+    @v_args(meta=True)
+    def state_decl(self, meta, items):
+        name, unit, initial, doc = items
+        return ast.State(self._tpos(name), str(name), unit, initial, self._doc(doc))
+
+    @v_args(meta=True)
+    def der_decl(self, meta, items):
+        tok, value = items
+        p = self._tpos(tok)
+        name_pos = SourcePos(p.file, p.line, p.col, p.end_line, p.end_col - 1)
+        return ast.Derivative(p, str(tok)[:-1], name_pos, value)
+
+    @v_args(meta=True)
+    def let_decl(self, meta, items):
+        name, unit, value = items
+        return ast.Let(self._tpos(name), str(name), unit, value)
+
+    def output_decl(self, items):
+        return items
+
+    @v_args(meta=True)
+    def output_item(self, meta, items):
+        ref, value = items
+        return ast.Output(ref.pos, ref.name, value)
+
+    @v_args(meta=True)
+    def fn_decl(self, meta, items):
+        name, *rest = items
+        body = rest[-1]
+        params = [(str(t), self._tpos(t)) for t in rest[:-1] if t is not None]
+        return ast.Function(self._tpos(name), str(name), params, body)
+
+    def block(self, items):
+        return [i for i in items if i is not None]
+
+    @v_args(meta=True)
+    def experiment(self, meta, items):
+        name, body = items
+        return ast.Experiment(self._tpos(name), str(name), None, None, body)
+
+    @v_args(meta=True)
+    def variant(self, meta, items):
+        name, base, body = items
+        return ast.Experiment(self._tpos(name), str(name), str(base), self._tpos(base), body)
+
+    @v_args(meta=True)
+    def duration_stmt(self, meta, items):
+        return ast.ExpStmt(self._pos(meta), "duration", value=items[0])
+
+    @v_args(meta=True)
+    def sample_stmt(self, meta, items):
+        return ast.ExpStmt(self._pos(meta), "sample", value=items[0])
+
+    @v_args(meta=True)
+    def set_stmt(self, meta, items):
+        ref, value = items
+        return ast.ExpStmt(self._pos(meta), "set", ref.name, ref.pos, value)
+
+    @v_args(meta=True)
+    def bind_stmt(self, meta, items):
+        ref, value = items
+        return ast.ExpStmt(self._pos(meta), "bind", ref.name, ref.pos, value)
+
+    @v_args(meta=True)
+    def record_stmt(self, meta, items):
+        return ast.ExpStmt(self._pos(meta), "record", names=[(r.name, r.pos) for r in items])
+
+    @v_args(meta=True)
+    def header(self, meta, items):
+        name, title = items
+        return (str(name), self._doc(title), self._tpos(name))
+
+    def start(self, items):
+        return items
+
+
+def parse(text: str, file: str = "<input>") -> ast.Module:
+    """Parse one model file. Raises ``NmSyntaxError`` with a position."""
+    try:
+        tree = _parser().parse(text)
+    except lark.UnexpectedToken as e:
+        tok = e.token
+        pos = SourcePos(file, tok.line or 1, tok.column or 1,
+                        tok.end_line or tok.line or 1, tok.end_column or (tok.column or 1) + 1)
+        if tok.type == "$END":
+            pos = _end_pos(text, file)
+        raise NmSyntaxError(pos, f"unexpected {_describe_token(tok)}; expected "
+                                 f"{_expected(e.accepts or e.expected)}") from None
+    except lark.UnexpectedCharacters as e:
+        pos = SourcePos(file, e.line, e.column, e.line, e.column + 1)
+        ch = text[e.pos_in_stream] if 0 <= e.pos_in_stream < len(text) else "?"
+        raise NmSyntaxError(pos, f"unexpected character '{ch}'") from None
+    except lark.UnexpectedEOF:
+        raise NmSyntaxError(_end_pos(text, file), "unexpected end of file") from None
+    except NmSyntaxError:
+        raise
+    except lark.exceptions.VisitError as e:
+        if isinstance(e.orig_exc, NmSyntaxError):
+            raise e.orig_exc from None
+        raise
+    return _module(tree, file)
+
+
+def _end_pos(text: str, file: str) -> SourcePos:
+    lines = text.splitlines() or [""]
+    return SourcePos(file, len(lines), len(lines[-1]) + 1, len(lines), len(lines[-1]) + 2)
+
+
+def _module(tree, file: str) -> ast.Module:
+    items = _Build(file).transform(tree)
+    (name, title, name_pos), *body = items
+    decls = []
+    for item in body:
+        if isinstance(item, list):  # one `output a, b` line declares several
+            decls.extend(item)
+        else:
+            decls.append(item)
+    return ast.Module(file, name, title, name_pos, decls)

@@ -1,0 +1,231 @@
+/*
+ * nm runtime (libnmrt) — public interface.
+ *
+ * Two audiences read this header:
+ *  - generated model code (from `nmc compile`), which fills one nm_model
+ *    descriptor and calls the stimulus helpers below from its equations;
+ *  - programs that drive a simulation (the generated simulator's nm_main,
+ *    tests, later the optimiser), through the opaque nm_sim handle.
+ *
+ * Conventions: every value is SI. Status codes are nm_status (0 = success,
+ * negative = failure); a failing call leaves a one-line reason on the handle
+ * (nm_sim_error). The library never calls exit() and keeps no global
+ * mutable state; only nm_main turns a status into an exit code.
+ */
+#ifndef NM_NM_H
+#define NM_NM_H
+
+#include <stddef.h>
+#include <stdio.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* ---------------------------------------------------------------- status */
+
+typedef enum nm_status {
+    NM_OK = 0,
+    NM_ERR_USAGE = -1,   /* bad flag or malformed argument */
+    NM_ERR_NAME = -2,    /* unknown param, signal, experiment or variant */
+    NM_ERR_BOUNDS = -3,  /* value outside a param's declared bounds */
+    NM_ERR_UNIT = -4,    /* unknown unit or wrong dimension */
+    NM_ERR_SOLVER = -5,  /* CVODE failed; message names time and reason */
+    NM_ERR_IO = -6,      /* file could not be opened or written */
+    NM_ERR_MEMORY = -7   /* allocation failed */
+} nm_status;
+
+/** Short constant name of a status ("NM_ERR_BOUNDS"); never NULL. */
+const char *nm_status_str(nm_status status);
+
+/* ------------------------------------------------------- units (for --set) */
+
+/** Exponents of the SI base units m, kg, s, A, K, mol, cd. */
+#define NM_NDIM 7
+
+/** A unit symbol the simulator accepts in --set values (e.g. "N"). */
+typedef struct nm_unit_symbol {
+    const char *symbol;
+    double scale;            /* SI value of one of this unit */
+    double dim[NM_NDIM];
+} nm_unit_symbol;
+
+/** A decimal prefix the simulator accepts in front of a symbol ("m", "k"). */
+typedef struct nm_unit_prefix {
+    const char *prefix;
+    double scale;
+} nm_unit_prefix;
+
+/* ------------------------------------------------------- model descriptor */
+
+/** A parameter, overridable at run time. */
+typedef struct nm_param_info {
+    const char *name;        /* as in the .nm file ("Kp", "Ia.gain") */
+    const char *unit;        /* SI unit of the value, e.g. "N*m/rad" or "1" */
+    double dim[NM_NDIM];     /* its dimension, checked against --set units */
+    double lo, hi;           /* declared bounds (SI); -HUGE_VAL/HUGE_VAL if none */
+    const char *doc;         /* doc string, "" if none */
+    const char *where;       /* "file.nm:LINE" of its declaration */
+} nm_param_info;
+
+/** What a signal is; states come first in nm_model.signals. */
+typedef enum nm_signal_kind {
+    NM_SIGNAL_STATE = 0,
+    NM_SIGNAL_INPUT = 1,
+    NM_SIGNAL_LET = 2,
+    NM_SIGNAL_OUTPUT = 3
+} nm_signal_kind;
+
+/** A named quantity that can be recorded. */
+typedef struct nm_signal_info {
+    const char *name;
+    const char *unit;        /* SI unit text, e.g. "rad/s" */
+    nm_signal_kind kind;
+    const char *where;       /* "file.nm:LINE" of its declaration */
+} nm_signal_info;
+
+/** One `set NAME = VALUE` of an experiment. */
+typedef struct nm_setting {
+    int param;               /* index into nm_model.params */
+    double value;            /* SI */
+} nm_setting;
+
+/** An experiment or a variant (already merged with its base experiment). */
+typedef struct nm_experiment {
+    const char *name;
+    const char *base;        /* for a variant: its base experiment; else NULL */
+    double duration;         /* s */
+    double sample;           /* s */
+    int n_set;
+    const nm_setting *set;
+    int n_record;
+    const int *record;       /* indices into nm_model.signals */
+} nm_experiment;
+
+/**
+ * What the generated equations see besides t and x: the parameter values,
+ * which experiment's input bindings are active, and the start of the current
+ * continuity segment (stimuli decide which side of a jump they are on from
+ * t_seg, so the solver never straddles one: see nm_step).
+ */
+typedef struct nm_eval {
+    const double *p;         /* n_param values, SI */
+    int experiment;          /* index into nm_model.experiments, -1: input defaults */
+    double t_seg;            /* start of the current segment between breakpoints */
+} nm_eval;
+
+/** The model, filled in by generated code. Signals: states, inputs, lets, outputs. */
+typedef struct nm_model {
+    const char *name;
+    const char *title;
+    const char *source;      /* the .nm file it was generated from */
+    int n_state, n_param, n_input, n_signal, n_output, n_experiment;
+    const nm_param_info *params;
+    const nm_signal_info *signals;
+    const int *outputs;      /* n_output indices into signals: the declared outputs */
+    const nm_experiment *experiments;
+    int n_unit_symbol;
+    const nm_unit_symbol *unit_symbols;
+    int n_unit_prefix;
+    const nm_unit_prefix *unit_prefixes;
+
+    /** Fill p[i] for every param with given[i] == 0, in dependency order. */
+    void (*param_defaults)(double *p, const unsigned char *given);
+    /** Initial state x0 (n_state values). */
+    void (*initial)(const nm_eval *ev, double *x0);
+    /** dx = f(t, x); returns 0 (a non-finite dx is caught by the runtime). */
+    int (*rhs)(const nm_eval *ev, double t, const double *x, double *dx);
+    /** y[0..n_signal) = every signal at (t, x). */
+    void (*signals_at)(const nm_eval *ev, double t, const double *x, double *y);
+    /** The first discontinuity time of any stimulus strictly after t, or HUGE_VAL. */
+    double (*next_break)(const nm_eval *ev, double t);
+} nm_model;
+
+/* ----------------------------------------------- stimuli (for generated code) */
+
+/** amp for t >= t0, else 0; the side of the jump is taken from ev->t_seg. */
+double nm_step(const nm_eval *ev, double t, double t0, double amp);
+/** amp for t0 <= t < t0 + width, else 0. */
+double nm_pulse(const nm_eval *ev, double t, double t0, double width, double amp);
+/** from before t0, to after t1, linear in between. */
+double nm_ramp(double t, double t0, double t1, double from, double to);
+/** amp * sin(2 pi freq t + phase). */
+double nm_sine(double t, double freq, double amp, double phase);
+/** Gaussian noise of standard deviation sd, held for dt; a pure function of (seed, hold index). */
+double nm_noise(const nm_eval *ev, double t, double sd, double dt, double seed);
+
+/** A recorded column, linearly interpolated over its time points (held beyond). */
+typedef struct nm_table {
+    int n;
+    const double *t;         /* strictly increasing */
+    const double *v;
+} nm_table;
+double nm_table_at(const nm_table *table, double t);
+
+/* Breakpoint helpers: each returns min(best, the stimulus's next corner > t). */
+double nm_break_at(double t, double corner, double best);
+double nm_break_noise(double t, double dt, double best);
+double nm_break_table(const nm_table *table, double t, double best);
+
+/* ------------------------------------------------------------- simulation */
+
+typedef struct nm_sim nm_sim;
+
+/** A consumer of recorded rows (CSV file, later LCM). */
+typedef struct nm_sink {
+    void *ctx;
+    /** Called once before the first row with the recorded names and SI units (t first). */
+    nm_status (*begin)(void *ctx, int n, const char *const *names, const char *const *units);
+    /** One row: t and n values. */
+    nm_status (*row)(void *ctx, double t, const double *values);
+    /** Always called once after begin, also when the run failed: flush here. */
+    nm_status (*end)(void *ctx);
+} nm_sink;
+
+/** A sink writing CSV (header row, "# units: ..." row, %.17g values) to f; f stays the caller's. */
+nm_sink nm_csv_sink(FILE *f);
+
+/** A simulation of model; NULL only when out of memory. Params start at their defaults. */
+nm_sim *nm_sim_create(const nm_model *model);
+/** Frees everything the handle owns; NULL is allowed. */
+void nm_sim_destroy(nm_sim *sim);
+/** The last failure's one-line reason ("" if none); owned by sim. */
+const char *nm_sim_error(const nm_sim *sim);
+
+/** Select an experiment or variant by name (applies its settings and recording). */
+nm_status nm_sim_select(nm_sim *sim, const char *name);
+/** Set a param by name to an SI value; bounds are checked. Dependent defaults follow. */
+nm_status nm_sim_set(nm_sim *sim, const char *name, double value);
+/** Set from text "NAME=VALUE[ UNIT]", e.g. "tau=40 ms" or "tau=0.04". */
+nm_status nm_sim_set_text(nm_sim *sim, const char *assignment);
+/** Current value of a param (SI); NaN for an unknown name. */
+double nm_sim_param(const nm_sim *sim, const char *name);
+/** Record these signals (comma-separated names) instead of the experiment's list. */
+nm_status nm_sim_record(nm_sim *sim, const char *names);
+nm_status nm_sim_set_t_end(nm_sim *sim, double t_end);
+nm_status nm_sim_set_sample(nm_sim *sim, double sample);
+nm_status nm_sim_set_tolerances(nm_sim *sim, double rtol, double atol);
+
+/**
+ * Integrate from 0 to t_end and hand every sample (t = k * sample, exactly,
+ * by CVODE's interpolation) to sink. On solver failure every row computed so
+ * far has been passed to sink, sink->end has been called, and the error names
+ * the time, CVODE's reason and the states that dominate the local error.
+ */
+nm_status nm_sim_run(nm_sim *sim, const nm_sink *sink);
+
+/**
+ * Parse a quantity such as "40 ms", "40ms", "1.5 pps/nA" or "0.04" with the
+ * model's unit table. On success *si is the SI value and dim its dimension
+ * (all zero for a bare number). On failure err holds a one-line reason.
+ */
+nm_status nm_parse_quantity(const nm_model *model, const char *text, double *si,
+                            double dim[NM_NDIM], char *err, size_t errlen);
+
+/** The generated simulator's command line (see `--help`); returns the exit code. */
+int nm_main(int argc, char **argv, const nm_model *model);
+
+#ifdef __cplusplus
+}
+#endif
+#endif /* NM_NM_H */

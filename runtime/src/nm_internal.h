@@ -1,0 +1,90 @@
+/*
+ * libnmrt private interface: the nm_sim handle's layout and the helpers the
+ * runtime's own files share. Not installed; generated code never sees it.
+ */
+#ifndef NM_INTERNAL_H
+#define NM_INTERNAL_H
+
+#include <stdarg.h>
+
+#include "nm/nm.h"
+
+/* Long enough for CVODE's message plus the three dominating states. */
+#define NM_ERRLEN 2048
+
+struct nm_sim {
+    const nm_model *model;
+    double *p;                  /* n_param current values (SI) */
+    unsigned char *given;       /* n_param: set by experiment or user */
+    unsigned char *user_given;  /* n_param: set through nm_sim_set */
+    double *user_value;         /* n_param: the user's value where user_given */
+    int experiment;             /* index into model->experiments, -1: none */
+    double t_end_user;          /* NaN unless nm_sim_set_t_end was called */
+    double sample_user;         /* NaN unless nm_sim_set_sample was called */
+    double rtol, atol;
+    int n_record;
+    int *record;                /* signal indices */
+    int record_user;            /* nm_sim_record replaced the experiment's list */
+    char error[NM_ERRLEN];
+};
+
+/* Leave a one-line, printf-formatted reason on sim; returns status. */
+nm_status nm__fail(nm_sim *sim, nm_status status, const char *fmt, ...)
+#if defined(__GNUC__)
+    __attribute__((format(printf, 3, 4)))
+#endif
+    ;
+
+/* Like snprintf, but never fails: truncates, and writes nothing if len == 0. */
+void nm__format(char *buf, size_t len, const char *fmt, ...)
+#if defined(__GNUC__)
+    __attribute__((format(printf, 3, 4)))
+#endif
+    ;
+
+/* Levenshtein distance between a and b, stopping early above limit. */
+int nm__edit_distance(const char *a, const char *b, int limit);
+
+/*
+ * The candidate nearest to name within edit distance 2 (NULL if none; the
+ * first one wins a tie). get(items, i) returns the i-th candidate's name, so
+ * params, signals and experiments are searched alike.
+ */
+typedef const char *(*nm__name_fn)(const void *items, int i);
+const char *nm__nearest(const char *name, const void *items, int n, nm__name_fn get);
+
+/* Append " (did you mean 'X'?)" to buf when a near name exists. */
+void nm__did_you_mean(char *buf, size_t len, const char *name,
+                      const void *items, int n, nm__name_fn get);
+
+/* Index of a param / signal by name, -1 if none. */
+int nm__param_index(const nm_model *model, const char *name);
+int nm__signal_index(const nm_model *model, const char *name);
+
+/* Parse a quantity; *has_unit tells whether a unit was written ("40" vs "40 ms"). */
+nm_status nm__parse_quantity(const nm_model *model, const char *text, double *si,
+                             double dim[NM_NDIM], int *has_unit, char *err, size_t errlen);
+
+/* Do two dimensions agree (exponents equal within 1e-9)? */
+int nm__same_dim(const double a[NM_NDIM], const double b[NM_NDIM]);
+/* The SI unit of a dimension, e.g. "kg*m/s^2", "1" when dimensionless. */
+void nm__dim_unit(const double dim[NM_NDIM], char *buf, size_t len);
+/* A name for common dimensions ("length", "time", ...), NULL otherwise. */
+const char *nm__dim_name(const double dim[NM_NDIM]);
+
+/*
+ * "40 m is a length, tau needs s (time)": quantity as typed, its dimension,
+ * who needs what (need_unit may be NULL: the SI unit of need is written).
+ */
+void nm__dim_mismatch(char *buf, size_t len, const char *quantity,
+                      const double have[NM_NDIM], const char *who,
+                      const char *need_unit, const double need[NM_NDIM]);
+
+/* The effective run length and sample interval of sim (experiment, user, defaults). */
+double nm__t_end(const nm_sim *sim);
+double nm__sample(const nm_sim *sim);
+
+/* The recorded signal indices (malloc'd into *out, caller frees); -1 when out of memory. */
+int nm__record_list(const nm_sim *sim, int **out);
+
+#endif /* NM_INTERNAL_H */

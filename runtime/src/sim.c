@@ -1,0 +1,365 @@
+/*
+ * The nm_sim handle: parameter values, the selected experiment, what is
+ * recorded, run length and tolerances. Integration itself is in solver.c.
+ *
+ * Params are recomputed from scratch whenever something changes: given[] is
+ * the experiment's `set` list, then the user's values on top (so --set wins
+ * whatever the order of calls), then param_defaults fills the rest, so
+ * params derived from others follow.
+ */
+#include <ctype.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "nm_internal.h"
+
+static const char *param_name(const void *items, int i)
+{
+    return ((const nm_param_info *)items)[i].name;
+}
+
+static const char *signal_name(const void *items, int i)
+{
+    return ((const nm_signal_info *)items)[i].name;
+}
+
+static const char *experiment_name(const void *items, int i)
+{
+    return ((const nm_experiment *)items)[i].name;
+}
+
+static void apply_params(nm_sim *sim)
+{
+    const nm_model *m = sim->model;
+    if (m->n_param > 0)
+        memset(sim->given, 0, (size_t)m->n_param);
+    if (sim->experiment >= 0) {
+        const nm_experiment *e = &m->experiments[sim->experiment];
+        for (int k = 0; k < e->n_set; k++) {
+            int i = e->set[k].param;
+            if (i >= 0 && i < m->n_param) {
+                sim->given[i] = 1;
+                sim->p[i] = e->set[k].value;
+            }
+        }
+    }
+    for (int i = 0; i < m->n_param; i++)
+        if (sim->user_given[i]) {
+            sim->given[i] = 1;
+            sim->p[i] = sim->user_value[i];
+        }
+    if (m->param_defaults != NULL)
+        m->param_defaults(sim->p, sim->given);
+}
+
+/* The first experiment proper (not a variant), else the first entry, else -1. */
+static int default_experiment(const nm_model *m)
+{
+    for (int i = 0; i < m->n_experiment; i++)
+        if (m->experiments[i].base == NULL)
+            return i;
+    return m->n_experiment > 0 ? 0 : -1;
+}
+
+nm_sim *nm_sim_create(const nm_model *model)
+{
+    if (model == NULL)
+        return NULL;
+    nm_sim *sim = calloc(1, sizeof *sim);
+    if (sim == NULL)
+        return NULL;
+    size_t np = model->n_param > 0 ? (size_t)model->n_param : 1;
+    sim->model = model;
+    sim->p = calloc(np, sizeof *sim->p);
+    sim->user_value = calloc(np, sizeof *sim->user_value);
+    sim->given = calloc(np, 1);
+    sim->user_given = calloc(np, 1);
+    if (!sim->p || !sim->user_value || !sim->given || !sim->user_given) {
+        nm_sim_destroy(sim);
+        return NULL;
+    }
+    sim->experiment = default_experiment(model);
+    sim->t_end_user = NAN;
+    sim->sample_user = NAN;
+    sim->rtol = 1e-6;
+    sim->atol = 1e-9;
+    apply_params(sim);
+    return sim;
+}
+
+void nm_sim_destroy(nm_sim *sim)
+{
+    if (sim == NULL)
+        return;
+    free(sim->record);
+    free(sim->user_given);
+    free(sim->given);
+    free(sim->user_value);
+    free(sim->p);
+    free(sim);
+}
+
+const char *nm_sim_error(const nm_sim *sim)
+{
+    return sim != NULL ? sim->error : "no simulation (NULL handle)";
+}
+
+nm_status nm_sim_select(nm_sim *sim, const char *name)
+{
+    if (sim == NULL)
+        return NM_ERR_USAGE;
+    const nm_model *m = sim->model;
+    if (name == NULL) {
+        sim->experiment = -1;
+        apply_params(sim);
+        return NM_OK;
+    }
+    for (int i = 0; i < m->n_experiment; i++)
+        if (strcmp(m->experiments[i].name, name) == 0) {
+            sim->experiment = i;
+            apply_params(sim);
+            return NM_OK;
+        }
+    if (m->n_experiment == 0)
+        return nm__fail(sim, NM_ERR_NAME, "unknown experiment '%s': the model has none", name);
+    nm__fail(sim, NM_ERR_NAME, "unknown experiment or variant '%s'", name);
+    nm__did_you_mean(sim->error, sizeof sim->error, name, m->experiments, m->n_experiment,
+                     experiment_name);
+    return NM_ERR_NAME;
+}
+
+static int find_param(nm_sim *sim, const char *name)
+{
+    const nm_model *m = sim->model;
+    int i = nm__param_index(m, name);
+    if (i < 0) {
+        nm__fail(sim, NM_ERR_NAME, "unknown param '%s'", name);
+        nm__did_you_mean(sim->error, sizeof sim->error, name, m->params, m->n_param, param_name);
+    }
+    return i;
+}
+
+/* A param's unit for messages: nothing for a dimensionless one. */
+static const char *unit_suffix(const nm_param_info *info, char *buf, size_t len)
+{
+    if (info->unit == NULL || info->unit[0] == '\0' || strcmp(info->unit, "1") == 0)
+        return "";
+    nm__format(buf, len, " %s", info->unit);
+    return buf;
+}
+
+nm_status nm_sim_set(nm_sim *sim, const char *name, double value)
+{
+    if (sim == NULL || name == NULL)
+        return NM_ERR_USAGE;
+    int i = find_param(sim, name);
+    if (i < 0)
+        return NM_ERR_NAME;
+    const nm_param_info *info = &sim->model->params[i];
+    if (!isfinite(value))
+        return nm__fail(sim, NM_ERR_USAGE, "value %g of %s is not a finite number", value, name);
+    if (value < info->lo || value > info->hi) {
+        char unit[96];
+        return nm__fail(sim, NM_ERR_BOUNDS, "value %g of %s is outside its bounds [%g, %g]%s",
+                        value, name, info->lo, info->hi, unit_suffix(info, unit, sizeof unit));
+    }
+    sim->user_given[i] = 1;
+    sim->user_value[i] = value;
+    apply_params(sim);
+    return NM_OK;
+}
+
+/* s[0..n) without surrounding white space, as a new string. */
+static char *trimmed_copy(const char *s, size_t n)
+{
+    while (n > 0 && isspace((unsigned char)*s)) {
+        s++;
+        n--;
+    }
+    while (n > 0 && isspace((unsigned char)s[n - 1]))
+        n--;
+    char *copy = malloc(n + 1);
+    if (copy != NULL) {
+        memcpy(copy, s, n);
+        copy[n] = '\0';
+    }
+    return copy;
+}
+
+nm_status nm_sim_set_text(nm_sim *sim, const char *assignment)
+{
+    if (sim == NULL || assignment == NULL)
+        return NM_ERR_USAGE;
+    const char *eq = strchr(assignment, '=');
+    if (eq == NULL)
+        return nm__fail(sim, NM_ERR_USAGE, "expected NAME=VALUE, got '%s'", assignment);
+    char *name = trimmed_copy(assignment, (size_t)(eq - assignment));
+    char *text = trimmed_copy(eq + 1, strlen(eq + 1));
+    nm_status st = NM_OK;
+    if (name == NULL || text == NULL) {
+        st = nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+        goto done;
+    }
+    if (name[0] == '\0' || text[0] == '\0') {
+        st = nm__fail(sim, NM_ERR_USAGE, "expected NAME=VALUE, got '%s'", assignment);
+        goto done;
+    }
+    int i = find_param(sim, name);
+    if (i < 0) {
+        st = NM_ERR_NAME;
+        goto done;
+    }
+    const nm_param_info *info = &sim->model->params[i];
+    double value, dim[NM_NDIM];
+    int has_unit;
+    st = nm__parse_quantity(sim->model, text, &value, dim, &has_unit, sim->error, sizeof sim->error);
+    if (st != NM_OK)
+        goto done;
+    /* A bare number is SI; a written unit must have the param's dimension. */
+    if (has_unit && !nm__same_dim(dim, info->dim)) {
+        nm__dim_mismatch(sim->error, sizeof sim->error, text, dim, name, info->unit, info->dim);
+        st = NM_ERR_UNIT;
+        goto done;
+    }
+    st = nm_sim_set(sim, name, value);
+done:
+    free(text);
+    free(name);
+    return st;
+}
+
+double nm_sim_param(const nm_sim *sim, const char *name)
+{
+    if (sim == NULL || name == NULL)
+        return NAN;
+    int i = nm__param_index(sim->model, name);
+    return i >= 0 ? sim->p[i] : NAN;
+}
+
+nm_status nm_sim_record(nm_sim *sim, const char *names)
+{
+    if (sim == NULL || names == NULL)
+        return NM_ERR_USAGE;
+    const nm_model *m = sim->model;
+    size_t cap = 1;
+    for (const char *c = names; *c; c++)
+        cap += *c == ',';
+    int *list = malloc(cap * sizeof *list);
+    if (list == NULL)
+        return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    int n = 0;
+    const char *s = names;
+    for (;;) {
+        const char *comma = strchr(s, ',');
+        size_t len = comma ? (size_t)(comma - s) : strlen(s);
+        char *name = trimmed_copy(s, len);
+        if (name == NULL) {
+            free(list);
+            return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+        }
+        if (name[0] == '\0') {
+            free(name);
+            free(list);
+            return nm__fail(sim, NM_ERR_USAGE, "expected signal names separated by commas, got '%s'",
+                            names);
+        }
+        /* t is always the first column. */
+        if (strcmp(name, "t") != 0) {
+            int i = nm__signal_index(m, name);
+            if (i < 0) {
+                nm__fail(sim, NM_ERR_NAME, "unknown signal '%s'", name);
+                nm__did_you_mean(sim->error, sizeof sim->error, name, m->signals, m->n_signal,
+                                 signal_name);
+                free(name);
+                free(list);
+                return NM_ERR_NAME;
+            }
+            list[n++] = i;
+        }
+        free(name);
+        if (comma == NULL)
+            break;
+        s = comma + 1;
+    }
+    free(sim->record);
+    sim->record = list;
+    sim->n_record = n;
+    sim->record_user = 1;
+    return NM_OK;
+}
+
+nm_status nm_sim_set_t_end(nm_sim *sim, double t_end)
+{
+    if (sim == NULL)
+        return NM_ERR_USAGE;
+    if (!(t_end > 0.0) || !isfinite(t_end))
+        return nm__fail(sim, NM_ERR_USAGE, "t_end must be a positive time, got %g s", t_end);
+    sim->t_end_user = t_end;
+    return NM_OK;
+}
+
+nm_status nm_sim_set_sample(nm_sim *sim, double sample)
+{
+    if (sim == NULL)
+        return NM_ERR_USAGE;
+    if (!(sample > 0.0) || !isfinite(sample))
+        return nm__fail(sim, NM_ERR_USAGE, "sample must be a positive time, got %g s", sample);
+    sim->sample_user = sample;
+    return NM_OK;
+}
+
+nm_status nm_sim_set_tolerances(nm_sim *sim, double rtol, double atol)
+{
+    if (sim == NULL)
+        return NM_ERR_USAGE;
+    if (!(rtol > 0.0) || !(atol > 0.0) || !isfinite(rtol) || !isfinite(atol))
+        return nm__fail(sim, NM_ERR_USAGE, "tolerances must be positive, got rtol = %g, atol = %g",
+                        rtol, atol);
+    sim->rtol = rtol;
+    sim->atol = atol;
+    return NM_OK;
+}
+
+double nm__t_end(const nm_sim *sim)
+{
+    if (!isnan(sim->t_end_user))
+        return sim->t_end_user;
+    if (sim->experiment >= 0 && sim->model->experiments[sim->experiment].duration > 0.0)
+        return sim->model->experiments[sim->experiment].duration;
+    return 1.0;
+}
+
+double nm__sample(const nm_sim *sim)
+{
+    if (!isnan(sim->sample_user))
+        return sim->sample_user;
+    if (sim->experiment >= 0 && sim->model->experiments[sim->experiment].sample > 0.0)
+        return sim->model->experiments[sim->experiment].sample;
+    return nm__t_end(sim) / 1000.0;
+}
+
+int nm__record_list(const nm_sim *sim, int **out)
+{
+    const nm_model *m = sim->model;
+    const int *src = NULL;
+    int n;
+    if (sim->record_user) {
+        src = sim->record;
+        n = sim->n_record;
+    } else if (sim->experiment >= 0 && m->experiments[sim->experiment].n_record > 0) {
+        src = m->experiments[sim->experiment].record;
+        n = m->experiments[sim->experiment].n_record;
+    } else if (m->n_output > 0) {
+        src = m->outputs;
+        n = m->n_output;
+    } else {
+        n = m->n_state; /* no declared outputs: every state */
+    }
+    *out = malloc((n > 0 ? (size_t)n : 1) * sizeof **out);
+    if (*out == NULL)
+        return -1;
+    for (int k = 0; k < n; k++)
+        (*out)[k] = src ? src[k] : k;
+    return n;
+}

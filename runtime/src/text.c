@@ -1,0 +1,108 @@
+/* Error messages and name look-up shared by the runtime's files. */
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "nm_internal.h"
+
+void nm__format(char *buf, size_t len, const char *fmt, ...)
+{
+    va_list ap;
+    if (len == 0)
+        return;
+    va_start(ap, fmt);
+    if (vsnprintf(buf, len, fmt, ap) < 0)
+        buf[0] = '\0';
+    va_end(ap);
+}
+
+nm_status nm__fail(nm_sim *sim, nm_status status, const char *fmt, ...)
+{
+    va_list ap;
+    if (sim == NULL)
+        return status;
+    va_start(ap, fmt);
+    if (vsnprintf(sim->error, sizeof sim->error, fmt, ap) < 0)
+        sim->error[0] = '\0';
+    va_end(ap);
+    /* The contract is one line: a newline inside a name or CVODE's text
+     * would break `error: ...` on stderr. */
+    for (char *c = sim->error; *c; c++)
+        if (*c == '\n' || *c == '\r')
+            *c = ' ';
+    return status;
+}
+
+int nm__edit_distance(const char *a, const char *b, int limit)
+{
+    size_t la = strlen(a), lb = strlen(b);
+    if ((la > lb ? la - lb : lb - la) > (size_t)limit)
+        return limit + 1;
+    /* Two rows of the dynamic-programming table; names are short. */
+    int *prev = malloc((lb + 1) * sizeof *prev);
+    int *cur = malloc((lb + 1) * sizeof *cur);
+    int d = limit + 1;
+    if (prev == NULL || cur == NULL)
+        goto done;
+    for (size_t j = 0; j <= lb; j++)
+        prev[j] = (int)j;
+    for (size_t i = 1; i <= la; i++) {
+        cur[0] = (int)i;
+        for (size_t j = 1; j <= lb; j++) {
+            int sub = prev[j - 1] + (a[i - 1] != b[j - 1]);
+            int del = prev[j] + 1, ins = cur[j - 1] + 1;
+            int m = sub < del ? sub : del;
+            cur[j] = m < ins ? m : ins;
+        }
+        int *tmp = prev;
+        prev = cur;
+        cur = tmp;
+    }
+    d = prev[lb];
+done:
+    free(prev);
+    free(cur);
+    return d;
+}
+
+const char *nm__nearest(const char *name, const void *items, int n, nm__name_fn get)
+{
+    const char *best = NULL;
+    int best_d = 3;
+    for (int i = 0; i < n; i++) {
+        const char *cand = get(items, i);
+        if (cand == NULL)
+            continue;
+        int d = nm__edit_distance(name, cand, 2);
+        if (d < best_d) {
+            best_d = d;
+            best = cand;
+        }
+    }
+    return best;
+}
+
+void nm__did_you_mean(char *buf, size_t len, const char *name,
+                      const void *items, int n, nm__name_fn get)
+{
+    const char *near = nm__nearest(name, items, n, get);
+    size_t used = strlen(buf);
+    if (near != NULL && used < len)
+        nm__format(buf + used, len - used, " (did you mean '%s'?)", near);
+}
+
+int nm__param_index(const nm_model *model, const char *name)
+{
+    for (int i = 0; i < model->n_param; i++)
+        if (strcmp(model->params[i].name, name) == 0)
+            return i;
+    return -1;
+}
+
+int nm__signal_index(const nm_model *model, const char *name)
+{
+    for (int i = 0; i < model->n_signal; i++)
+        if (strcmp(model->signals[i].name, name) == 0)
+            return i;
+    return -1;
+}

@@ -1,0 +1,305 @@
+/*
+ * Quantities typed on the command line ("40 ms", "1.5 pps/nA") and the words
+ * used to describe a dimension in messages. The unit table is the model's:
+ * the compiler writes the symbols and prefixes it knows into nm_model.
+ */
+#include <ctype.h>
+#include <errno.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "nm_internal.h"
+
+/* Display order of the base units: kg before m, as in "kg*m/s^2". */
+static const int base_order[NM_NDIM] = {1, 0, 2, 3, 4, 5, 6};
+static const char *const base_symbol[NM_NDIM] = {"m", "kg", "s", "A", "K", "mol", "cd"};
+
+/* Common dimensions, for "40 m is a length, tau needs s (time)". */
+static const struct {
+    double dim[NM_NDIM];     /* m, kg, s, A, K, mol, cd */
+    const char *noun;
+    const char *with_article;
+} dim_names[] = {
+    {{0, 0, 0, 0, 0, 0, 0}, "dimensionless", "dimensionless"},
+    {{1, 0, 0, 0, 0, 0, 0}, "length", "a length"},
+    {{0, 1, 0, 0, 0, 0, 0}, "mass", "a mass"},
+    {{0, 0, 1, 0, 0, 0, 0}, "time", "a time"},
+    {{0, 0, 0, 1, 0, 0, 0}, "current", "a current"},
+    {{0, 0, 0, 0, 1, 0, 0}, "temperature", "a temperature"},
+    {{0, 0, -1, 0, 0, 0, 0}, "frequency", "a frequency"},
+    {{1, 0, -1, 0, 0, 0, 0}, "velocity", "a velocity"},
+    {{1, 0, -2, 0, 0, 0, 0}, "acceleration", "an acceleration"},
+    {{1, 1, -2, 0, 0, 0, 0}, "force", "a force"},
+    {{2, 1, -2, 0, 0, 0, 0}, "torque or energy", "a torque or energy"},
+    {{2, 1, -3, 0, 0, 0, 0}, "power", "a power"},
+    {{-1, 1, -2, 0, 0, 0, 0}, "pressure", "a pressure"},
+    {{0, 0, 1, 1, 0, 0, 0}, "charge", "a charge"},
+    {{2, 1, -3, -1, 0, 0, 0}, "voltage", "a voltage"},
+};
+
+int nm__same_dim(const double a[NM_NDIM], const double b[NM_NDIM])
+{
+    for (int i = 0; i < NM_NDIM; i++)
+        if (fabs(a[i] - b[i]) > 1e-9)
+            return 0;
+    return 1;
+}
+
+const char *nm__dim_name(const double dim[NM_NDIM])
+{
+    for (size_t i = 0; i < sizeof dim_names / sizeof dim_names[0]; i++)
+        if (nm__same_dim(dim, dim_names[i].dim))
+            return dim_names[i].noun;
+    return NULL;
+}
+
+static const char *dim_name_with_article(const double dim[NM_NDIM])
+{
+    for (size_t i = 0; i < sizeof dim_names / sizeof dim_names[0]; i++)
+        if (nm__same_dim(dim, dim_names[i].dim))
+            return dim_names[i].with_article;
+    return NULL;
+}
+
+static void append(char *buf, size_t len, const char *fmt, const char *sym, double e)
+{
+    size_t used = strlen(buf);
+    if (used < len)
+        nm__format(buf + used, len - used, fmt, sym, e);
+}
+
+/* sym, or sym^e when e != 1; integer exponents without a decimal point. */
+static void append_factor(char *buf, size_t len, const char *sep, const char *sym, double e)
+{
+    size_t used = strlen(buf);
+    if (used < len)
+        nm__format(buf + used, len - used, "%s%s", sep, sym);
+    if (fabs(e - 1.0) > 1e-9)
+        append(buf, len, "%s%.6g", "^", e);
+}
+
+void nm__dim_unit(const double dim[NM_NDIM], char *buf, size_t len)
+{
+    if (len == 0)
+        return;
+    buf[0] = '\0';
+    int n_num = 0;
+    for (int k = 0; k < NM_NDIM; k++) {
+        int i = base_order[k];
+        if (dim[i] > 1e-9)
+            append_factor(buf, len, n_num++ ? "*" : "", base_symbol[i], dim[i]);
+    }
+    if (n_num == 0)
+        nm__format(buf, len, "1");
+    for (int k = 0; k < NM_NDIM; k++) {
+        int i = base_order[k];
+        if (dim[i] < -1e-9)
+            append_factor(buf, len, "/", base_symbol[i], -dim[i]);
+    }
+}
+
+void nm__dim_mismatch(char *buf, size_t len, const char *quantity,
+                      const double have[NM_NDIM], const char *who,
+                      const char *need_unit, const double need[NM_NDIM])
+{
+    char have_unit[128], need_si[128];
+    const char *have_name = dim_name_with_article(have);
+    const char *need_name = nm__dim_name(need);
+    nm__dim_unit(have, have_unit, sizeof have_unit);
+    if (need_unit == NULL || need_unit[0] == '\0') {
+        nm__dim_unit(need, need_si, sizeof need_si);
+        need_unit = need_si;
+    }
+    char have_part[256], need_part[256];
+    if (have_name)
+        nm__format(have_part, sizeof have_part, "is %s", have_name);
+    else
+        nm__format(have_part, sizeof have_part, "is in %s", have_unit);
+    if (need_name)
+        nm__format(need_part, sizeof need_part, "%s (%s)", need_unit, need_name);
+    else
+        nm__format(need_part, sizeof need_part, "%s", need_unit);
+    nm__format(buf, len, "%s %s, %s needs %s", quantity, have_part, who, need_part);
+}
+
+/* ------------------------------------------------------------ parsing */
+
+static const nm_unit_symbol *find_symbol(const nm_model *model, const char *s, size_t n)
+{
+    for (int i = 0; i < model->n_unit_symbol; i++) {
+        const char *sym = model->unit_symbols[i].symbol;
+        if (strlen(sym) == n && memcmp(sym, s, n) == 0)
+            return &model->unit_symbols[i];
+    }
+    return NULL;
+}
+
+static const nm_unit_prefix *find_prefix(const nm_model *model, const char *prefix)
+{
+    for (int i = 0; i < model->n_unit_prefix; i++)
+        if (strcmp(model->unit_prefixes[i].prefix, prefix) == 0)
+            return &model->unit_prefixes[i];
+    return NULL;
+}
+
+/* A unit token: the whole symbol first ("Pa", "min"), then prefix + symbol. */
+static int lookup_unit(const nm_model *model, const char *tok, size_t n,
+                       double *scale, const double **dim)
+{
+    const nm_unit_symbol *sym = find_symbol(model, tok, n);
+    if (sym != NULL) {
+        *scale = sym->scale;
+        *dim = sym->dim;
+        return 1;
+    }
+    for (int i = 0; i < model->n_unit_prefix; i++) {
+        const nm_unit_prefix *pre = &model->unit_prefixes[i];
+        size_t pl = strlen(pre->prefix);
+        if (pl == 0 || pl >= n || memcmp(tok, pre->prefix, pl) != 0)
+            continue;
+        sym = find_symbol(model, tok + pl, n - pl);
+        if (sym != NULL) {
+            *scale = pre->scale * sym->scale;
+            *dim = sym->dim;
+            return 1;
+        }
+    }
+    /* Greek small mu (U+03BC) typed for the micro sign (U+00B5). */
+    static const char greek_mu[] = "\xce\xbc";
+    if (n > 2 && memcmp(tok, greek_mu, 2) == 0) {
+        const nm_unit_prefix *micro = find_prefix(model, "\xc2\xb5");
+        if (micro == NULL)
+            micro = find_prefix(model, "u");
+        sym = micro ? find_symbol(model, tok + 2, n - 2) : NULL;
+        if (sym != NULL) {
+            *scale = micro->scale * sym->scale;
+            *dim = sym->dim;
+            return 1;
+        }
+    }
+    return 0;
+}
+
+static const char *skip_space(const char *s)
+{
+    while (*s && isspace((unsigned char)*s))
+        s++;
+    return s;
+}
+
+static int is_unit_char(char c)
+{
+    return c != '\0' && !isspace((unsigned char)c) && c != '*' && c != '/' && c != '^';
+}
+
+nm_status nm__parse_quantity(const nm_model *model, const char *text, double *si,
+                             double dim[NM_NDIM], int *has_unit, char *err, size_t errlen)
+{
+    double d[NM_NDIM] = {0};
+    const char *s = skip_space(text);
+    const char *digits = (*s == '+' || *s == '-') ? s + 1 : s;
+
+    *has_unit = 0;
+    /* strtod also reads "inf", "nan" and hex floats; a quantity is decimal. */
+    if (!(isdigit((unsigned char)*digits) || (*digits == '.' && isdigit((unsigned char)digits[1])))
+        || (digits[0] == '0' && (digits[1] == 'x' || digits[1] == 'X'))) {
+        nm__format(err, errlen, "expected a number in '%s'", text);
+        return NM_ERR_USAGE;
+    }
+    char *end;
+    errno = 0;
+    double value = strtod(s, &end);
+    if (end == s || !isfinite(value)) {
+        nm__format(err, errlen, "expected a finite number in '%s'", text);
+        return NM_ERR_USAGE;
+    }
+    const char *p = skip_space(end);
+    double scale = 1.0;
+    if (*p != '\0') {
+        int sign = +1;
+        *has_unit = 1;
+        /* A leading "1/" as in "1/s"; p == end means no space after the number. */
+        if (p[0] == '1' && *skip_space(p + 1) == '/' && p != end) {
+            p = skip_space(skip_space(p + 1) + 1);
+            sign = -1;
+        } else if (p == end && !is_unit_char(*p)) {
+            nm__format(err, errlen, "expected a unit after the number in '%s'", text);
+            return NM_ERR_UNIT;
+        }
+        for (;;) {
+            const char *tok = p;
+            while (is_unit_char(*p))
+                p++;
+            size_t n = (size_t)(p - tok);
+            if (n == 0) {
+                nm__format(err, errlen, "expected a unit symbol at '%s' in '%s'", tok, text);
+                return NM_ERR_UNIT;
+            }
+            double f;
+            const double *fdim;
+            if (!lookup_unit(model, tok, n, &f, &fdim)) {
+                nm__format(err, errlen, "unknown unit '%.*s' in '%s'", (int)n, tok, text);
+                return NM_ERR_UNIT;
+            }
+            long e = 1;
+            if (*p == '^') {
+                const char *q = p + 1;
+                char *qend;
+                if (!(isdigit((unsigned char)*q) || ((*q == '-' || *q == '+') && isdigit((unsigned char)q[1])))) {
+                    nm__format(err, errlen, "expected an integer exponent after '^' in '%s'", text);
+                    return NM_ERR_UNIT;
+                }
+                e = strtol(q, &qend, 10);
+                if (is_unit_char(*qend) || e > 100 || e < -100) {
+                    nm__format(err, errlen, "expected an integer exponent after '^' in '%s'", text);
+                    return NM_ERR_UNIT;
+                }
+                p = qend;
+            }
+            scale *= pow(f, (double)(sign * e));
+            for (int i = 0; i < NM_NDIM; i++)
+                d[i] += (double)(sign * e) * fdim[i];
+            p = skip_space(p);
+            if (*p == '\0')
+                break;
+            if (*p == '*')
+                sign = +1;
+            else if (*p == '/')
+                sign = -1;
+            else {
+                nm__format(err, errlen, "expected '*' or '/' before '%s' in '%s'", p, text);
+                return NM_ERR_UNIT;
+            }
+            p = skip_space(p + 1);
+        }
+    }
+    *si = value * scale;
+    if (!isfinite(*si)) {
+        nm__format(err, errlen, "'%s' is too large", text);
+        return NM_ERR_USAGE;
+    }
+    if (dim != NULL)
+        memcpy(dim, d, sizeof d);
+    return NM_OK;
+}
+
+nm_status nm_parse_quantity(const nm_model *model, const char *text, double *si,
+                            double dim[NM_NDIM], char *err, size_t errlen)
+{
+    int has_unit;
+    double value, d[NM_NDIM];
+    if (err != NULL && errlen > 0)
+        err[0] = '\0';
+    if (model == NULL || text == NULL || si == NULL) {
+        nm__format(err, errlen, "nm_parse_quantity: NULL argument");
+        return NM_ERR_USAGE;
+    }
+    nm_status st = nm__parse_quantity(model, text, &value, d, &has_unit, err, errlen);
+    if (st != NM_OK)
+        return st;
+    *si = value;
+    if (dim != NULL)
+        memcpy(dim, d, sizeof d);
+    return NM_OK;
+}
