@@ -449,9 +449,7 @@ RULES = (check_names, check_derivatives, check_calls, check_cycles, check_static
 
 
 def check(flat: FlatModel, errors: list) -> None:
-    """Run every rule; names first, so later rules see only known names."""
+    """Run every rule (unknown names are ANY to the unit rule, so each
+    mistake is reported once)."""
     for rule in RULES:
-        before = len(errors)
         rule(flat, errors)
-        if rule is check_names and len(errors) > before:
-            return  # the remaining rules would repeat the same unknown names

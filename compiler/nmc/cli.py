@@ -94,8 +94,12 @@ def cmd_check(args) -> int:
 def cmd_compile(args) -> int:
     ir, c = _compile(args.file)
     out = Path(args.output)
-    out.mkdir(parents=True, exist_ok=True)
-    target = out / f"{ir.name}.c"
+    if out.suffix == ".c":
+        target = out
+        target.parent.mkdir(parents=True, exist_ok=True)
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        target = out / f"{ir.name}.c"
     target.write_text(c)
     print(target)
     return 0
@@ -136,7 +140,7 @@ def main(argv=None) -> int:
     s.set_defaults(func=cmd_check)
     s = sub.add_parser("compile", help="write the model's C source")
     s.add_argument("file")
-    s.add_argument("-o", "--output", default=".", help="directory for MODEL.c")
+    s.add_argument("-o", "--output", default=".", help="directory for MODEL.c, or a file name ending in .c")
     s.set_defaults(func=cmd_compile)
     s = sub.add_parser("build", help="compile and link the model's simulator")
     s.add_argument("file")

@@ -282,20 +282,52 @@ def parse(text: str, file: str = "<input>") -> ast.Module:
         if tok.type == "$END":
             pos = _end_pos(text, file)
         raise NmSyntaxError(pos, f"unexpected {_describe_token(tok)}; expected "
-                                 f"{_expected(e.accepts or e.expected)}") from None
+                                 f"{_expected(e.accepts or e.expected)}",
+                            _unclosed_note(text, tok.start_pos if tok.type != "$END" else len(text))) from None
     except lark.UnexpectedCharacters as e:
         pos = SourcePos(file, e.line, e.column, e.line, e.column + 1)
         ch = text[e.pos_in_stream] if 0 <= e.pos_in_stream < len(text) else "?"
         raise NmSyntaxError(pos, f"unexpected character '{ch}'") from None
     except lark.UnexpectedEOF:
         raise NmSyntaxError(_end_pos(text, file), "unexpected end of file") from None
-    except NmSyntaxError:
-        raise
+    try:
+        return _module(tree, file)
     except lark.exceptions.VisitError as e:
         if isinstance(e.orig_exc, NmSyntaxError):
             raise e.orig_exc from None
         raise
-    return _module(tree, file)
+
+
+def _unclosed_note(text: str, upto: int | None) -> str | None:
+    """A note naming the bracket still open at offset upto, if any."""
+    if upto is None:
+        return None
+    stack, line, col, i = [], 1, 1, 0
+    pairs = {")": "(", "]": "[", "}": "{"}
+    while i < min(upto, len(text)):
+        ch = text[i]
+        if ch == "#":
+            while i < len(text) and text[i] != "\n":
+                i += 1
+            continue
+        if ch == '"':
+            j = text.find('"', i + 1)
+            j = len(text) if j < 0 else j
+            col += j - i
+            i = j
+        elif ch in "([{":
+            stack.append((ch, line, col))
+        elif ch in ")]}" and stack and stack[-1][0] == pairs[ch]:
+            stack.pop()
+        if ch == "\n":
+            line, col = line + 1, 1
+        else:
+            col += 1
+        i += 1
+    for ch, ln, cl in reversed(stack):
+        if ch != "{":
+            return f"the '{ch}' at {ln}:{cl} is not closed"
+    return None
 
 
 def _end_pos(text: str, file: str) -> SourcePos:

@@ -1,0 +1,4 @@
+# Every model under models/ becomes a simulator in build/models/.
+nm_add_model(decay examples/decay.nm)
+nm_add_model(oscillator examples/oscillator.nm)
+nm_add_model(pendulum_reflex examples/pendulum_reflex.nm)

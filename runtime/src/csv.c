@@ -1,0 +1,58 @@
+/* The CSV sink: "t,a,b", "# units: s,ua,ub", then rows of %.17g. */
+#include <stdlib.h>
+
+#include "nm/nm.h"
+
+typedef struct nm_csv {
+    FILE *f;
+    int n;
+} nm_csv;
+
+static nm_status csv_begin(void *ctx, int n, const char *const *names, const char *const *units)
+{
+    nm_csv *csv = ctx;
+    if (csv == NULL)
+        return NM_ERR_MEMORY;
+    csv->n = n;
+    for (int k = 0; k <= n; k++)
+        fprintf(csv->f, "%s%s", k ? "," : "", names[k]);
+    fputs("\n# units: ", csv->f);
+    for (int k = 0; k <= n; k++)
+        fprintf(csv->f, "%s%s", k ? "," : "", units[k]);
+    fputc('\n', csv->f);
+    return ferror(csv->f) ? NM_ERR_IO : NM_OK;
+}
+
+static nm_status csv_row(void *ctx, double t, const double *values)
+{
+    nm_csv *csv = ctx;
+    if (csv == NULL)
+        return NM_ERR_MEMORY;
+    fprintf(csv->f, "%.17g", t);
+    for (int k = 0; k < csv->n; k++)
+        fprintf(csv->f, ",%.17g", values[k]);
+    fputc('\n', csv->f);
+    return ferror(csv->f) ? NM_ERR_IO : NM_OK;
+}
+
+static nm_status csv_end(void *ctx)
+{
+    nm_csv *csv = ctx;
+    if (csv == NULL)
+        return NM_ERR_MEMORY;
+    int failed = fflush(csv->f) != 0 || ferror(csv->f);
+    free(csv);
+    return failed ? NM_ERR_IO : NM_OK;
+}
+
+nm_sink nm_csv_sink(FILE *f)
+{
+    nm_sink sink = {NULL, csv_begin, csv_row, csv_end};
+    nm_csv *csv = malloc(sizeof *csv);
+    if (csv != NULL) {
+        csv->f = f;
+        csv->n = 0;
+    }
+    sink.ctx = csv; /* NULL: every callback reports NM_ERR_MEMORY */
+    return sink;
+}

@@ -1,0 +1,448 @@
+/*
+ * nm_sim_run: CVODE (BDF, Newton, dense direct linear solver) over the
+ * continuity segments between stimulus breakpoints, sampling by CVODE's own
+ * interpolation, and a one-line diagnosis when the solver gives up.
+ */
+#include <float.h>
+#include <limits.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include <cvode/cvode.h>
+#include <nvector/nvector_serial.h>
+#include <sunlinsol/sunlinsol_dense.h>
+#include <sunmatrix/sunmatrix_dense.h>
+
+#include "nm_internal.h"
+
+/* CVODE's default of 500 steps per output interval is too few for a stiff
+ * model sampled sparsely; a real stall is still caught (CV_TOO_MUCH_WORK). */
+#define NM_MAX_STEPS 50000L
+
+/* Passed to sun_check for a constructor that returned NULL. */
+#define NM_SUN_NULL INT_MIN
+
+typedef struct nm_run {
+    nm_sim *sim;
+    const nm_model *model;
+    nm_eval ev;
+    double t_fail_hint;        /* last time we asked CVODE for, if it cannot tell */
+    /* SUNDIALS objects, created in this order and freed in reverse. */
+    SUNContext ctx;
+    N_Vector y, ele, ewt;
+    SUNMatrix A;
+    SUNLinearSolver LS;
+    void *cvode;
+    char cvode_msg[512];       /* CVODE's last error message, from its handler */
+    /* Recording. */
+    int n_record;
+    int *record;
+    const char **names, **units;
+    double *signals, *values;
+} nm_run;
+
+/* ------------------------------------------------------- checking SUNDIALS */
+
+static const char *cv_flag_name(int flag)
+{
+    switch (flag) {
+    case CV_TOO_MUCH_WORK: return "CV_TOO_MUCH_WORK";
+    case CV_TOO_MUCH_ACC: return "CV_TOO_MUCH_ACC";
+    case CV_ERR_FAILURE: return "CV_ERR_FAILURE";
+    case CV_CONV_FAILURE: return "CV_CONV_FAILURE";
+    case CV_LINIT_FAIL: return "CV_LINIT_FAIL";
+    case CV_LSETUP_FAIL: return "CV_LSETUP_FAIL";
+    case CV_LSOLVE_FAIL: return "CV_LSOLVE_FAIL";
+    case CV_RHSFUNC_FAIL: return "CV_RHSFUNC_FAIL";
+    case CV_FIRST_RHSFUNC_ERR: return "CV_FIRST_RHSFUNC_ERR";
+    case CV_REPTD_RHSFUNC_ERR: return "CV_REPTD_RHSFUNC_ERR";
+    case CV_UNREC_RHSFUNC_ERR: return "CV_UNREC_RHSFUNC_ERR";
+    case CV_RTFUNC_FAIL: return "CV_RTFUNC_FAIL";
+    case CV_NLS_INIT_FAIL: return "CV_NLS_INIT_FAIL";
+    case CV_NLS_SETUP_FAIL: return "CV_NLS_SETUP_FAIL";
+    case CV_CONSTR_FAIL: return "CV_CONSTR_FAIL";
+    case CV_NLS_FAIL: return "CV_NLS_FAIL";
+    case CV_MEM_FAIL: return "CV_MEM_FAIL";
+    case CV_MEM_NULL: return "CV_MEM_NULL";
+    case CV_ILL_INPUT: return "CV_ILL_INPUT";
+    case CV_NO_MALLOC: return "CV_NO_MALLOC";
+    case CV_BAD_K: return "CV_BAD_K";
+    case CV_BAD_T: return "CV_BAD_T";
+    case CV_BAD_DKY: return "CV_BAD_DKY";
+    case CV_TOO_CLOSE: return "CV_TOO_CLOSE";
+    case CV_VECTOROP_ERR: return "CV_VECTOROP_ERR";
+    case CV_CONTEXT_ERR: return "CV_CONTEXT_ERR";
+    default: return NULL;
+    }
+}
+
+static void solver_failure(nm_run *r, const char *reason);
+
+/*
+ * The one place a SUNDIALS return value is looked at (cf. check_retval in the
+ * SUNDIALS examples): >= 0 is success (CV_TSTOP_RETURN, warnings); otherwise
+ * the status, and a message naming the function, the flag and CVODE's text.
+ * CVodeSetLinearSolver returns CVLS_* codes and SUNContext_Create plain ints,
+ * whose names the CV_* table would get wrong, so they show as numbers.
+ */
+static nm_status sun_check(nm_run *r, int retval, const char *function)
+{
+    if (retval >= 0)
+        return NM_OK;
+    if (retval == NM_SUN_NULL)
+        return nm__fail(r->sim, NM_ERR_MEMORY, "%s failed: out of memory", function);
+    int cv_codes = strncmp(function, "CVode", 5) == 0 && strcmp(function, "CVodeSetLinearSolver") != 0;
+    const char *flag = cv_codes ? cv_flag_name(retval) : NULL;
+    char reason[700];
+    if (flag != NULL)
+        nm__format(reason, sizeof reason, "%s", flag);
+    else
+        nm__format(reason, sizeof reason, "return code %d", retval);
+    if (r->cvode_msg[0] != '\0') {
+        size_t used = strlen(reason);
+        nm__format(reason + used, sizeof reason - used, ": %s", r->cvode_msg);
+    }
+    if (strcmp(function, "CVode") == 0) {
+        solver_failure(r, reason);
+        return retval == CV_MEM_FAIL ? NM_ERR_MEMORY : NM_ERR_SOLVER;
+    }
+    return nm__fail(r->sim, retval == CV_MEM_FAIL ? NM_ERR_MEMORY : NM_ERR_SOLVER,
+                    "%s failed: %s", function, reason);
+}
+
+/* CVODE's messages go here instead of stderr; warnings (t + h == t) are dropped. */
+static void on_cvode_error(int error_code, const char *module, const char *function,
+                           char *msg, void *data)
+{
+    nm_run *r = data;
+    (void)module;
+    (void)function;
+    if (error_code == CV_WARNING)
+        return;
+    nm__format(r->cvode_msg, sizeof r->cvode_msg, "%s", msg ? msg : "");
+    size_t n = strlen(r->cvode_msg);
+    while (n > 0 && (r->cvode_msg[n - 1] == ' ' || r->cvode_msg[n - 1] == '\n'))
+        r->cvode_msg[--n] = '\0';
+}
+
+/*
+ * "solver failed at t = 0.99873 s: <reason>; states dominating the local
+ * error: x (decay.nm:7) 97%, ...": states ranked by their weighted local
+ * error |ele_i * w_i|, which is what CVODE's error test measures, with each
+ * one's share of the sum of squares.
+ */
+static void solver_failure(nm_run *r, const char *reason)
+{
+    double t = r->t_fail_hint;
+    if (r->cvode != NULL)
+        CVodeGetCurrentTime(r->cvode, &t);
+    nm__fail(r->sim, NM_ERR_SOLVER, "solver failed at t = %.6g s: %s", t, reason);
+
+    int n = r->model->n_state;
+    if (r->cvode == NULL || n <= 0 || CVodeGetEstLocalErrors(r->cvode, r->ele) != CV_SUCCESS
+        || CVodeGetErrWeights(r->cvode, r->ewt) != CV_SUCCESS)
+        return;
+    const double *ele = N_VGetArrayPointer(r->ele), *w = N_VGetArrayPointer(r->ewt);
+    double *c = malloc((size_t)n * sizeof *c);
+    if (c == NULL)
+        return;
+    double cmax = 0.0;
+    int n_inf = 0;
+    for (int i = 0; i < n; i++) {
+        c[i] = fabs(ele[i] * w[i]);
+        if (isnan(c[i]))
+            c[i] = HUGE_VAL;
+        if (isinf(c[i]))
+            n_inf++;
+        else if (c[i] > cmax)
+            cmax = c[i];
+    }
+    /* Shares of the sum of squares, scaled by the largest finite term so
+     * nothing overflows; non-finite terms share everything between them. */
+    double total = 0.0;
+    for (int i = 0; i < n; i++)
+        total += n_inf ? (isinf(c[i]) ? 1.0 : 0.0) : (c[i] / cmax) * (c[i] / cmax);
+    if (n_inf == 0 && cmax == 0.0)
+        total = 0.0;
+    if (total > 0.0) {
+        char *msg = r->sim->error;
+        size_t len = sizeof r->sim->error;
+        size_t used = strlen(msg);
+        nm__format(msg + used, len - used, "; states dominating the local error:");
+        for (int k = 0; k < 3 && k < n; k++) {
+            int best = -1;
+            for (int i = 0; i < n; i++)
+                if (c[i] >= 0.0 && (best < 0 || c[i] > c[best]))
+                    best = i;
+            double share = n_inf ? (isinf(c[best]) ? 1.0 : 0.0)
+                                 : (c[best] / cmax) * (c[best] / cmax);
+            share /= total;
+            if (share <= 0.0)
+                break;
+            const nm_signal_info *s = &r->model->signals[best];
+            used = strlen(msg);
+            if (s->where != NULL && s->where[0] != '\0')
+                nm__format(msg + used, len - used, "%s %s (%s) %.0f%%", k ? "," : "", s->name,
+                           s->where, 100.0 * share);
+            else
+                nm__format(msg + used, len - used, "%s %s %.0f%%", k ? "," : "", s->name,
+                           100.0 * share);
+            c[best] = -1.0; /* taken */
+        }
+    }
+    free(c);
+}
+
+/* ------------------------------------------------------------------- run */
+
+/* CVODE's right-hand side: the model's, with a non-finite derivative turned
+ * into a recoverable failure so CVODE retries with a smaller step. */
+static int rhs_wrapper(sunrealtype t, N_Vector y, N_Vector ydot, void *data)
+{
+    nm_run *r = data;
+    const double *x = N_VGetArrayPointer(y);
+    double *dx = N_VGetArrayPointer(ydot);
+    int rc = r->model->rhs(&r->ev, t, x, dx);
+    if (rc != 0)
+        return rc;
+    for (int i = 0; i < r->model->n_state; i++)
+        if (!isfinite(dx[i]))
+            return 1;
+    return 0;
+}
+
+static nm_status solver_create(nm_run *r, double rtol, double atol)
+{
+    const nm_model *m = r->model;
+    sunindextype n = m->n_state;
+    nm_status st;
+
+    if ((st = sun_check(r, SUNContext_Create(NULL, &r->ctx), "SUNContext_Create")))
+        return st;
+    r->y = N_VNew_Serial(n, r->ctx);
+    if ((st = sun_check(r, r->y ? 0 : NM_SUN_NULL, "N_VNew_Serial")))
+        return st;
+    r->ele = N_VClone(r->y);
+    if ((st = sun_check(r, r->ele ? 0 : NM_SUN_NULL, "N_VClone")))
+        return st;
+    r->ewt = N_VClone(r->y);
+    if ((st = sun_check(r, r->ewt ? 0 : NM_SUN_NULL, "N_VClone")))
+        return st;
+    r->A = SUNDenseMatrix(n, n, r->ctx);
+    if ((st = sun_check(r, r->A ? 0 : NM_SUN_NULL, "SUNDenseMatrix")))
+        return st;
+    r->LS = SUNLinSol_Dense(r->y, r->A, r->ctx);
+    if ((st = sun_check(r, r->LS ? 0 : NM_SUN_NULL, "SUNLinSol_Dense")))
+        return st;
+    r->cvode = CVodeCreate(CV_BDF, r->ctx);
+    if ((st = sun_check(r, r->cvode ? 0 : NM_SUN_NULL, "CVodeCreate")))
+        return st;
+    if ((st = sun_check(r, CVodeSetErrHandlerFn(r->cvode, on_cvode_error, r), "CVodeSetErrHandlerFn")))
+        return st;
+
+    double *x0 = N_VGetArrayPointer(r->y);
+    m->initial(&r->ev, x0);
+    for (int i = 0; i < m->n_state; i++)
+        if (!isfinite(x0[i]))
+            return nm__fail(r->sim, NM_ERR_SOLVER, "the initial value of %s%s%s%s is %g",
+                            m->signals[i].name, m->signals[i].where ? " (" : "",
+                            m->signals[i].where ? m->signals[i].where : "",
+                            m->signals[i].where ? ")" : "", x0[i]);
+
+    if ((st = sun_check(r, CVodeInit(r->cvode, rhs_wrapper, 0.0, r->y), "CVodeInit")))
+        return st;
+    if ((st = sun_check(r, CVodeSetUserData(r->cvode, r), "CVodeSetUserData")))
+        return st;
+    if ((st = sun_check(r, CVodeSStolerances(r->cvode, rtol, atol), "CVodeSStolerances")))
+        return st;
+    if ((st = sun_check(r, CVodeSetLinearSolver(r->cvode, r->LS, r->A), "CVodeSetLinearSolver")))
+        return st;
+    if ((st = sun_check(r, CVodeSetMaxNumSteps(r->cvode, NM_MAX_STEPS), "CVodeSetMaxNumSteps")))
+        return st;
+    return NM_OK;
+}
+
+static void run_free(nm_run *r)
+{
+    if (r->cvode != NULL)
+        CVodeFree(&r->cvode);
+    if (r->LS != NULL)
+        SUNLinSolFree(r->LS);
+    if (r->A != NULL)
+        SUNMatDestroy(r->A);
+    if (r->ewt != NULL)
+        N_VDestroy(r->ewt);
+    if (r->ele != NULL)
+        N_VDestroy(r->ele);
+    if (r->y != NULL)
+        N_VDestroy(r->y);
+    if (r->ctx != NULL)
+        SUNContext_Free(&r->ctx);
+    free(r->values);
+    free(r->signals);
+    free(r->units);
+    free(r->names);
+    free(r->record);
+}
+
+static nm_status run_alloc(nm_run *r)
+{
+    const nm_model *m = r->model;
+    r->n_record = nm__record_list(r->sim, &r->record);
+    if (r->n_record < 0)
+        return nm__fail(r->sim, NM_ERR_MEMORY, "out of memory");
+    size_t nr = (size_t)r->n_record;
+    r->names = malloc((nr + 1) * sizeof *r->names);
+    r->units = malloc((nr + 1) * sizeof *r->units);
+    r->signals = malloc((m->n_signal > 0 ? (size_t)m->n_signal : 1) * sizeof *r->signals);
+    r->values = malloc((nr > 0 ? nr : 1) * sizeof *r->values);
+    if (!r->names || !r->units || !r->signals || !r->values)
+        return nm__fail(r->sim, NM_ERR_MEMORY, "out of memory");
+    r->names[0] = "t";
+    r->units[0] = "s";
+    for (size_t k = 0; k < nr; k++) {
+        const nm_signal_info *s = &m->signals[r->record[k]];
+        r->names[k + 1] = s->name;
+        r->units[k + 1] = s->unit ? s->unit : "";
+    }
+    return NM_OK;
+}
+
+/* The next breakpoint after t, checked: a model must move forward. */
+static nm_status next_break(nm_run *r, double t, double *b)
+{
+    *b = r->model->next_break ? r->model->next_break(&r->ev, t) : HUGE_VAL;
+    if (isnan(*b) || *b <= t)
+        return nm__fail(r->sim, NM_ERR_SOLVER,
+                        "model error: next_break(t = %.17g) returned %.17g, not a later time", t, *b);
+    return NM_OK;
+}
+
+/* Integrate to tout (CV_NORMAL: CVODE steps past it and interpolates). */
+static nm_status advance(nm_run *r, double tout)
+{
+    double tret;
+    r->t_fail_hint = tout;
+    return sun_check(r, CVode(r->cvode, tout, r->y, &tret, CV_NORMAL), "CVode");
+}
+
+static nm_status emit_row(nm_run *r, const nm_sink *sink, double t_row, double t_eval)
+{
+    const nm_model *m = r->model;
+    const double *x = r->y ? N_VGetArrayPointer(r->y) : NULL;
+    if (m->signals_at != NULL) {
+        m->signals_at(&r->ev, t_eval, x, r->signals);
+    } else {
+        for (int i = 0; i < m->n_signal; i++)
+            r->signals[i] = i < m->n_state ? x[i] : NAN;
+    }
+    for (int k = 0; k < r->n_record; k++)
+        r->values[k] = r->signals[r->record[k]];
+    if (sink == NULL || sink->row == NULL)
+        return NM_OK;
+    nm_status st = sink->row(sink->ctx, t_row, r->values);
+    if (st != NM_OK)
+        return nm__fail(r->sim, st, "could not write the row at t = %g s (%s)", t_row,
+                        nm_status_str(st));
+    return NM_OK;
+}
+
+/*
+ * Samples at t = k * sample (computed, not accumulated) and last at t_end.
+ * Each continuity segment [t_seg, b) is integrated with CVODE's stop time at
+ * min(b, t_end), and the solver is restarted at b with ev.t_seg = b: samples
+ * before b come from the old segment, a sample at b (within 1e-9 * sample)
+ * from the new one, evaluated at b itself, so right-continuous stimuli show
+ * their new value there.
+ */
+static nm_status integrate(nm_run *r, const nm_sink *sink, double t_end, double sample)
+{
+    int has_solver = r->model->n_state > 0;
+    double t_cur = 0.0, b;
+    int fresh = 1; /* no step taken since the last (re)start at t_cur */
+    nm_status st;
+
+    if (has_solver && (st = solver_create(r, r->sim->rtol, r->sim->atol)))
+        return st;
+    if ((st = next_break(r, 0.0, &b)))
+        return st;
+    if (has_solver && (st = sun_check(r, CVodeSetStopTime(r->cvode, fmin(b, t_end)), "CVodeSetStopTime")))
+        return st;
+
+    for (long k = 0;; k++) {
+        double ts = (double)k * sample;
+        int last = ts >= t_end - 1e-9 * sample;
+        if (last)
+            ts = t_end;
+        double snap = fmax(1e-9 * sample, 16.0 * DBL_EPSILON * fabs(ts));
+
+        while (b <= t_end && b <= ts + snap) {
+            if (has_solver && !(fresh && b - t_cur <= snap)) {
+                if ((st = advance(r, b)))
+                    return st;
+            }
+            t_cur = b;
+            r->ev.t_seg = b;
+            if (has_solver && (st = sun_check(r, CVodeReInit(r->cvode, b, r->y), "CVodeReInit")))
+                return st;
+            fresh = 1;
+            if ((st = next_break(r, b, &b)))
+                return st;
+            if (has_solver && (st = sun_check(r, CVodeSetStopTime(r->cvode, fmin(b, t_end)), "CVodeSetStopTime")))
+                return st;
+        }
+
+        double t_eval = ts;
+        if (fresh && fabs(ts - t_cur) <= snap) {
+            t_eval = t_cur; /* at the segment's start: y is already there */
+        } else if (has_solver) {
+            if ((st = advance(r, ts)))
+                return st;
+            fresh = 0;
+        }
+        if ((st = emit_row(r, sink, ts, t_eval)))
+            return st;
+        if (last)
+            return NM_OK;
+    }
+}
+
+nm_status nm_sim_run(nm_sim *sim, const nm_sink *sink)
+{
+    if (sim == NULL)
+        return NM_ERR_USAGE;
+    sim->error[0] = '\0';
+    const nm_model *m = sim->model;
+    if (m->n_state > 0 && (m->rhs == NULL || m->initial == NULL))
+        return nm__fail(sim, NM_ERR_USAGE, "model %s has no rhs or initial function",
+                        m->name ? m->name : "?");
+
+    nm_run r;
+    memset(&r, 0, sizeof r);
+    r.sim = sim;
+    r.model = m;
+    r.ev.p = sim->p;
+    r.ev.experiment = sim->experiment;
+    r.ev.t_seg = 0.0;
+    double t_end = nm__t_end(sim), sample = nm__sample(sim);
+
+    nm_status st = run_alloc(&r);
+    int began = 0;
+    if (st == NM_OK && sink != NULL) {
+        began = 1;
+        if (sink->begin != NULL)
+            st = sink->begin(sink->ctx, r.n_record, r.names, r.units);
+        if (st != NM_OK)
+            nm__fail(sim, st, "could not write the header (%s)", nm_status_str(st));
+    }
+    if (st == NM_OK)
+        st = integrate(&r, sink, t_end, sample);
+    if (began && sink->end != NULL) {
+        nm_status end = sink->end(sink->ctx);
+        if (st == NM_OK && end != NM_OK)
+            st = nm__fail(sim, end, "could not finish the output (%s)", nm_status_str(end));
+    }
+    run_free(&r);
+    return st;
+}

@@ -1,0 +1,9 @@
+# The Python suites, run by ctest: the compiler's unit and diagnostics tests,
+# and end-to-end tests that run the simulators built from models/.
+set(nm_pytest_env "NM_BUILD_DIR=${CMAKE_BINARY_DIR}" "PYTHONPATH=${CMAKE_SOURCE_DIR}/compiler"
+    "PYTHONDONTWRITEBYTECODE=1")
+add_test(NAME compiler COMMAND ${Python3_EXECUTABLE} -m pytest -q -p no:cacheprovider
+         ${CMAKE_CURRENT_SOURCE_DIR}/compiler)
+add_test(NAME end_to_end COMMAND ${Python3_EXECUTABLE} -m pytest -q -p no:cacheprovider
+         ${CMAKE_CURRENT_SOURCE_DIR}/e2e)
+set_tests_properties(compiler end_to_end PROPERTIES ENVIRONMENT "${nm_pytest_env}" LABELS python)

@@ -1,0 +1,27 @@
+"""Helpers shared by the compiler tests."""
+import textwrap
+
+import pytest
+
+from nmc.diagnostics import NmErrors, render
+from nmc.pipeline import front_end
+
+
+def diagnose(source: str, file: str = "m.nm") -> list[str]:
+    """Every diagnostic's rendered text for a model source (dedented)."""
+    text = textwrap.dedent(source).lstrip("\n")
+    try:
+        front_end(text, file)
+    except NmErrors as e:
+        return [render(x, {file: text}) for x in e.errors]
+    return []
+
+
+@pytest.fixture
+def first_error():
+    """The first line of the first diagnostic (file:line:col: error: ...)."""
+    def get(source: str) -> str:
+        errs = diagnose(source)
+        assert errs, "expected a diagnostic, the model compiled"
+        return errs[0].splitlines()[0]
+    return get

@@ -1,0 +1,188 @@
+"""Each kind of model mistake gives one exact message at its file:line:col."""
+import pytest
+
+from conftest import diagnose
+
+CASES = [
+    ("syntax error",
+     """
+     model m
+     param k = 2 +
+     """,
+     "m.nm:2:14: error: unexpected end of line; expected '(', '-', a name, a number, '+', a string"),
+    ("unknown name with suggestion",
+     """
+     model m
+     param k = 2 1/s
+     state x = 1
+     x' = -kk * x
+     """,
+     "m.nm:4:7: error: unknown name 'kk' (did you mean 'k'?)"),
+    ("unknown name without suggestion",
+     """
+     model m
+     state x = 1
+     x' = -zeta * x
+     """,
+     "m.nm:3:7: error: unknown name 'zeta'"),
+    ("duplicate name",
+     """
+     model m
+     param k = 2
+     param k = 3
+     """,
+     "m.nm:3:7: error: 'k' is already declared at m.nm:2:7"),
+    ("unit mismatch",
+     """
+     model m
+     param L = 1 m
+     let c = L + 1 s
+     """,
+     "m.nm:3:9: error: cannot add m (length) and s (time)"),
+    ("derivative of a non-state",
+     """
+     model m
+     let c = 2
+     c' = 1
+     """,
+     "m.nm:3:1: error: 'c' is a let, not a state; only a state can have a derivative"),
+    ("state without derivative",
+     """
+     model m
+     state y : s = 1 s
+     """,
+     "m.nm:2:7: error: state 'y' has no derivative; add a line y' = ..."),
+    ("cycle among lets",
+     """
+     model m
+     let a = b + 1
+     let b = c * 2
+     let c = a
+     """,
+     "m.nm:2:5: error: cycle among lets: a -> b -> c -> a"),
+    ("wrong number of arguments",
+     """
+     model m
+     let w = exp(1, 2)
+     """,
+     "m.nm:2:9: error: exp() takes 1 argument, got 2"),
+    ("wrong number of arguments to a fn",
+     """
+     model m
+     fn sq(a) = a * a
+     let w = sq(1, 2)
+     """,
+     "m.nm:3:9: error: sq() takes 1 argument, got 2"),
+    ("derivative in the wrong unit",
+     """
+     model m
+     state x : m = 1 m
+     x' = 2 m
+     """,
+     "m.nm:3:6: error: the derivative of 'x' must be in m/s (velocity), but this is m (length)"),
+    ("unknown unit",
+     """
+     model m
+     param k = 2 furlong
+     """,
+     "m.nm:2:13: error: unknown unit 'furlong'"),
+    ("shadowing a built-in",
+     """
+     model m
+     param exp = 2
+     """,
+     "m.nm:2:7: error: 'exp' is a built-in name and cannot be redeclared"),
+    ("dimensional argument to exp",
+     """
+     model m
+     param L = 1 m
+     let e = exp(L)
+     """,
+     "m.nm:3:13: error: exp() needs a dimensionless number as argument 1, got m (length)"),
+    ("stimulus time not constant",
+     """
+     model m
+     state x = 0
+     x' = step(x * 1 s, 1 1/s)
+     """,
+     "m.nm:3:11: error: argument 1 of step() cannot depend on state 'x'; its breakpoints must be known before the run"),
+    ("unclosed bracket",
+     """
+     model m
+     param k = (2 + 3
+     state x = 1
+     """,
+     "m.nm:3:7: error: unexpected 'x'; expected '+' or '-', 'and', '^', a comparison, '*' or '/', 'or', ..."),
+    ("set of a non-param",
+     """
+     model m
+     state x = 1
+     x' = -x / 1 s
+     experiment e { set x = 2 }
+     """,
+     "m.nm:4:20: error: 'x' is a state; 'set' needs a param"),
+    ("dimensionless state with a dimensionless derivative",
+     """
+     model m
+     state x = 1
+     x' = -x
+     """,
+     "m.nm:3:6: error: the derivative of 'x' must be in 1/s (frequency), but this is dimensionless"),
+    ("if branches in different units",
+     """
+     model m
+     param L = 1 m
+     let a = if L > 0 then L else 1 s
+     """,
+     "m.nm:3:9: error: the branches of 'if' differ in units: m (length) and s (time)"),
+]
+
+
+@pytest.mark.parametrize("what,source,expected", CASES, ids=[c[0] for c in CASES])
+def test_message(what, source, expected):
+    errs = diagnose(source)
+    assert errs, f"{what}: the model compiled"
+    assert errs[0].splitlines()[0] == expected
+
+
+def test_caret_under_the_span():
+    errs = diagnose("""
+    model m
+    param L = 1 m
+    let c = L + 1 s
+    """)
+    assert errs[0].splitlines()[1:] == ["    3 | let c = L + 1 s", "      |         ^^^^^^^"]
+
+
+def test_unclosed_bracket_note():
+    errs = diagnose("""
+    model m
+    param k = (2 + 3
+    state x = 1
+    """)
+    assert errs[0].splitlines()[-1] == "  note: the '(' at 2:11 is not closed"
+
+
+def test_several_errors_sorted_by_position():
+    errs = diagnose("""
+    model m
+    let c = L + 1 s
+    param k = 2
+    param k = 3
+    state x = 1
+    """)
+    heads = [e.splitlines()[0] for e in errs]
+    assert heads == [
+        "m.nm:2:9: error: unknown name 'L'",
+        "m.nm:4:7: error: 'k' is already declared at m.nm:3:7",
+        "m.nm:5:7: error: state 'x' has no derivative; add a line x' = ...",
+    ]
+
+
+def test_valid_model_has_no_diagnostics():
+    assert diagnose("""
+    model m
+    param k = 2 1/s
+    state x = 1
+    x' = -k * x
+    """) == []
