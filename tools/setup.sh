@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
-# Idempotent set-up for a fresh Debian 12 machine (run as root): the Debian
-# packages nm builds against, the Python packages the compiler and tools use,
-# and the compiler itself (editable). Safe to run again; does nothing new then.
+# Idempotent set-up for a fresh Debian 12 machine, run as root: the Debian
+# packages nm builds against, and a virtual environment .venv/ with the
+# Python packages of compiler/requirements.txt and the compiler itself
+# (editable, so `.venv/bin/nmc` runs this checkout). Running it again only
+# checks that everything is there.
 set -euo pipefail
-here=$(cd "$(dirname "$0")/.." && pwd)
+repo=$(cd "$(dirname "$0")/.." && pwd)
 
-debs=(build-essential cmake pkg-config
+debs=(build-essential cmake pkg-config python3 python3-venv python3-pip
       libsundials-dev libnlopt-dev liblapacke-dev libcmocka-dev
       liblcm-dev liblcm-bin libglib2.0-dev)
 missing=()
@@ -13,11 +15,21 @@ for p in "${debs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' || missing+=("$p")
 done
 if [ ${#missing[@]} -gt 0 ]; then
+  echo "setup: installing ${missing[*]}"
   export DEBIAN_FRONTEND=noninteractive
   apt-get update -qq
-  apt-get install -y -qq --no-install-recommends "${missing[@]}"
+  apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
 fi
 
-py=${PYTHON:-python3}
-"$py" -m pip install -q --disable-pip-version-check -r "$here/compiler/requirements.txt"
-"$py" -m pip install -q --disable-pip-version-check --no-deps -e "$here/compiler"
+venv="$repo/.venv"
+if [ ! -x "$venv/bin/python" ]; then
+  echo "setup: creating $venv"
+  python3 -m venv "$venv"
+fi
+pip=("$venv/bin/python" -m pip install -q --disable-pip-version-check)
+stamp="$venv/.nm-requirements"
+if ! cmp -s "$repo/compiler/requirements.txt" "$stamp" 2>/dev/null; then
+  "${pip[@]}" -r "$repo/compiler/requirements.txt"
+  "${pip[@]}" --no-deps -e "$repo/compiler"
+  cp "$repo/compiler/requirements.txt" "$stamp"
+fi

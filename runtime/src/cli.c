@@ -1,0 +1,510 @@
+/*
+ * nm_main: the generated simulator's command line. Every flag is parsed
+ * before anything is applied, so an experiment's `set` list comes first and
+ * the user's --set values win whatever the order of the flags. stdout carries
+ * data only (CSV, --list, --help); a failure is one line `error: ...` on
+ * stderr, exit 2 for a bad flag or value, 1 for a failed run.
+ */
+#include <errno.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "nm_internal.h"
+
+typedef struct nm_cli {
+    int list, help;
+    const char *experiment, *variant, *out, *record;
+    const char *t_end, *sample, *rtol, *atol;
+    int n_set;
+    const char **set;          /* argc entries, the --set values in order */
+} nm_cli;
+
+enum { OPT_FLAG, OPT_VALUE };
+
+static const struct {
+    const char *name;
+    int kind;
+} options[] = {
+    {"--list", OPT_FLAG}, {"--help", OPT_FLAG}, {"--experiment", OPT_VALUE},
+    {"--variant", OPT_VALUE}, {"--set", OPT_VALUE}, {"--t-end", OPT_VALUE},
+    {"--sample", OPT_VALUE}, {"--rtol", OPT_VALUE}, {"--atol", OPT_VALUE},
+    {"--out", OPT_VALUE}, {"--record", OPT_VALUE},
+};
+
+#if defined(__GNUC__)
+__attribute__((format(printf, 1, 2)))
+#endif
+static int usage_error(const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    fputs("error: ", stderr);
+    vfprintf(stderr, fmt, ap);
+    fputc('\n', stderr);
+    va_end(ap);
+    return 2;
+}
+
+/* Exit status for a status: 2 for what the user typed, 1 for a failed run. */
+static int exit_code(nm_status st)
+{
+    switch (st) {
+    case NM_OK: return 0;
+    case NM_ERR_USAGE:
+    case NM_ERR_NAME:
+    case NM_ERR_BOUNDS:
+    case NM_ERR_UNIT: return 2;
+    default: return 1;
+    }
+}
+
+static void store(nm_cli *cli, const char *name, const char *value)
+{
+    if (strcmp(name, "--list") == 0) cli->list = 1;
+    else if (strcmp(name, "--help") == 0) cli->help = 1;
+    else if (strcmp(name, "--experiment") == 0) cli->experiment = value;
+    else if (strcmp(name, "--variant") == 0) cli->variant = value;
+    else if (strcmp(name, "--set") == 0) cli->set[cli->n_set++] = value;
+    else if (strcmp(name, "--t-end") == 0) cli->t_end = value;
+    else if (strcmp(name, "--sample") == 0) cli->sample = value;
+    else if (strcmp(name, "--rtol") == 0) cli->rtol = value;
+    else if (strcmp(name, "--atol") == 0) cli->atol = value;
+    else if (strcmp(name, "--out") == 0) cli->out = value;
+    else if (strcmp(name, "--record") == 0) cli->record = value;
+}
+
+/* Returns 0, or the exit code after printing the error. */
+static int parse_args(int argc, char **argv, nm_cli *cli)
+{
+    for (int i = 1; i < argc; i++) {
+        const char *arg = argv[i];
+        if (strcmp(arg, "-h") == 0) {
+            cli->help = 1;
+            return 0;
+        }
+        if (strncmp(arg, "--", 2) != 0 || arg[2] == '\0')
+            return usage_error("unexpected argument '%s' (see --help)", arg);
+        const char *eq = strchr(arg, '=');
+        size_t len = eq ? (size_t)(eq - arg) : strlen(arg);
+        int found = -1;
+        for (size_t k = 0; k < sizeof options / sizeof options[0]; k++)
+            if (strlen(options[k].name) == len && strncmp(options[k].name, arg, len) == 0)
+                found = (int)k;
+        if (found < 0) {
+            fprintf(stderr, "error: unknown option '%.*s' (see --help)\n", (int)len, arg);
+            return 2;
+        }
+        const char *name = options[found].name, *value = eq ? eq + 1 : NULL;
+        if (options[found].kind == OPT_FLAG && value != NULL)
+            return usage_error("option '%s' takes no value", name);
+        if (options[found].kind == OPT_VALUE && value == NULL) {
+            if (i + 1 >= argc)
+                return usage_error("option '%s' needs a value (see --help)", name);
+            value = argv[++i];
+        }
+        store(cli, name, value);
+        if (cli->help)
+            return 0;
+    }
+    return 0;
+}
+
+static void print_help(const nm_model *m)
+{
+    printf("usage: %s [options]\n\n", m->name);
+    printf("Simulate %s%s%s%s and write the recorded signals as CSV (SI units).\n\n",
+           m->name, m->title && m->title[0] ? " (" : "", m->title ? m->title : "",
+           m->title && m->title[0] ? ")" : "");
+    fputs("options:\n"
+          "  --list              print params, inputs, outputs, signals and experiments\n"
+          "  --experiment NAME   run experiment NAME (default: the first one)\n"
+          "  --variant NAME      run variant NAME (with --experiment: a variant of it)\n"
+          "  --set NAME=VALUE    set a param, in SI or with a unit: --set tau=40ms\n"
+          "                      (repeatable; applied after the experiment's settings)\n"
+          "  --t-end T           simulate from 0 to T (default: the experiment's duration,\n"
+          "                      else 1 s)\n"
+          "  --sample DT         record every DT (default: the experiment's sample, else\n"
+          "                      T/1000)\n"
+          "  --rtol R            relative tolerance of the solver (default 1e-6)\n"
+          "  --atol A            absolute tolerance of the solver, SI (default 1e-9)\n"
+          "  --record a,b,...    record these signals (default: the experiment's list,\n"
+          "                      else the declared outputs, else every state)\n"
+          "  --out FILE          write the CSV to FILE ('-': standard output, the default)\n"
+          "  --help              show this help\n"
+          "\n"
+          "Times take units (--sample 0.5ms); a bare number is SI (seconds). Options are\n"
+          "written --flag value or --flag=value. Exit status: 0 on success, 1 when the\n"
+          "run failed (the rows computed so far are written), 2 for a bad option or value.\n",
+          stdout);
+}
+
+/* ----------------------------------------------------------------- --list */
+
+typedef struct list_ctx {
+    const nm_model *m;
+    const nm_sim *sim;
+    const int *idx;            /* row -> index into params/signals/experiments */
+} list_ctx;
+
+typedef void (*cell_fn)(const list_ctx *c, int row, int col, char *buf, size_t len);
+
+/* Display width: UTF-8 continuation bytes take no column ("µ" is one). */
+static int display_width(const char *s)
+{
+    int w = 0;
+    for (; *s; s++)
+        w += ((unsigned char)*s & 0xC0) != 0x80;
+    return w;
+}
+
+static void print_table(const char *title, const char *const *head, int ncol, int nrow,
+                        cell_fn cell, const list_ctx *c)
+{
+    char buf[512];
+    int width[8] = {0};
+    printf("\n%s", title);
+    if (nrow == 0) {
+        printf(": none\n");
+        return;
+    }
+    printf(" (%d)\n", nrow);
+    for (int j = 0; j < ncol; j++)
+        width[j] = display_width(head[j]);
+    for (int r = 0; r < nrow; r++)
+        for (int j = 0; j < ncol; j++) {
+            cell(c, r, j, buf, sizeof buf);
+            int w = display_width(buf);
+            if (w > width[j])
+                width[j] = w;
+        }
+    for (int r = -1; r < nrow; r++) {
+        fputs("  ", stdout);
+        for (int j = 0; j < ncol; j++) {
+            if (r < 0)
+                nm__format(buf, sizeof buf, "%s", head[j]);
+            else
+                cell(c, r, j, buf, sizeof buf);
+            if (j == ncol - 1) {
+                /* no trailing blanks after the last column */
+                fputs(buf, stdout);
+            } else {
+                printf("%s%*s", buf, width[j] - display_width(buf) + 2, "");
+            }
+        }
+        fputc('\n', stdout);
+    }
+}
+
+static const char *dash(const char *s)
+{
+    return s && s[0] ? s : "-";
+}
+
+static void param_cell(const list_ctx *c, int row, int col, char *buf, size_t len)
+{
+    const nm_param_info *p = &c->m->params[row];
+    switch (col) {
+    case 0: nm__format(buf, len, "%s", p->name); break;
+    case 1: nm__format(buf, len, "%.6g", c->sim->p[row]); break;
+    case 2: nm__format(buf, len, "%s", dash(p->unit)); break;
+    case 3:
+        if (isinf(p->lo) && isinf(p->hi))
+            nm__format(buf, len, "-");
+        else
+            nm__format(buf, len, "[%g, %g]", p->lo, p->hi);
+        break;
+    case 4: nm__format(buf, len, "%s", dash(p->where)); break;
+    default: nm__format(buf, len, "%s", p->doc ? p->doc : ""); break;
+    }
+}
+
+static const char *kind_name(nm_signal_kind kind)
+{
+    switch (kind) {
+    case NM_SIGNAL_STATE: return "state";
+    case NM_SIGNAL_INPUT: return "input";
+    case NM_SIGNAL_LET: return "let";
+    case NM_SIGNAL_OUTPUT: return "output";
+    }
+    return "?";
+}
+
+static void signal_cell(const list_ctx *c, int row, int col, char *buf, size_t len)
+{
+    const nm_signal_info *s = &c->m->signals[c->idx ? c->idx[row] : row];
+    switch (col) {
+    case 0: nm__format(buf, len, "%s", s->name); break;
+    case 1: nm__format(buf, len, "%s", kind_name(s->kind)); break;
+    case 2: nm__format(buf, len, "%s", dash(s->unit)); break;
+    default: nm__format(buf, len, "%s", dash(s->where)); break;
+    }
+}
+
+/* The same rows without the kind column (inputs, outputs). */
+static void signal_cell_nokind(const list_ctx *c, int row, int col, char *buf, size_t len)
+{
+    signal_cell(c, row, col == 0 ? 0 : col + 1, buf, len);
+}
+
+static void experiment_cell(const list_ctx *c, int row, int col, char *buf, size_t len)
+{
+    const nm_experiment *e = &c->m->experiments[row];
+    switch (col) {
+    case 0: nm__format(buf, len, "%s%s", e->name, row == c->sim->experiment ? " *" : ""); break;
+    case 1: nm__format(buf, len, "%s", e->base ? "variant" : "experiment"); break;
+    case 2: nm__format(buf, len, "%s", e->base ? e->base : "-"); break;
+    case 3: nm__format(buf, len, "%g s", e->duration); break;
+    default: nm__format(buf, len, "%g s", e->sample); break;
+    }
+}
+
+static int print_list(const nm_model *m, const nm_sim *sim)
+{
+    int *idx = malloc((m->n_signal > 0 ? (size_t)m->n_signal : 1) * sizeof *idx);
+    if (idx == NULL) {
+        fputs("error: out of memory\n", stderr);
+        return 1;
+    }
+    list_ctx c = {m, sim, NULL};
+    printf("model %s%s%s\n", m->name, m->title && m->title[0] ? ": " : "", m->title ? m->title : "");
+    if (m->source && m->source[0])
+        printf("source %s\n", m->source);
+
+    static const char *const param_head[] = {"name", "value", "unit", "bounds", "where", "doc"};
+    print_table("params", param_head, 6, m->n_param, param_cell, &c);
+
+    static const char *const io_head[] = {"name", "unit", "where"};
+    int n = 0;
+    for (int i = 0; i < m->n_signal; i++)
+        if (m->signals[i].kind == NM_SIGNAL_INPUT)
+            idx[n++] = i;
+    c.idx = idx;
+    print_table("inputs", io_head, 3, n, signal_cell_nokind, &c);
+    for (int i = 0; i < m->n_output; i++)
+        idx[i] = m->outputs[i];
+    print_table("outputs", io_head, 3, m->n_output, signal_cell_nokind, &c);
+
+    static const char *const sig_head[] = {"name", "kind", "unit", "where"};
+    c.idx = NULL;
+    print_table("signals", sig_head, 4, m->n_signal, signal_cell, &c);
+
+    static const char *const exp_head[] = {"name", "kind", "of", "duration", "sample"};
+    print_table("experiments", exp_head, 5, m->n_experiment, experiment_cell, &c);
+    if (m->n_experiment > 0)
+        printf("  (* runs without --experiment or --variant)\n");
+    free(idx);
+    return ferror(stdout) ? 1 : 0;
+}
+
+/* ------------------------------------------------------ applying the flags */
+
+static const char *experiment_proper(const void *items, int i)
+{
+    const nm_experiment *e = &((const nm_experiment *)items)[i];
+    return e->base == NULL ? e->name : NULL;
+}
+
+static const char *variant_only(const void *items, int i)
+{
+    const nm_experiment *e = &((const nm_experiment *)items)[i];
+    return e->base != NULL ? e->name : NULL;
+}
+
+static int find_experiment(const nm_model *m, const char *name)
+{
+    for (int i = 0; i < m->n_experiment; i++)
+        if (strcmp(m->experiments[i].name, name) == 0)
+            return i;
+    return -1;
+}
+
+/* Resolve --experiment / --variant to the entry to run; -1 + message on error. */
+static int choose_experiment(const nm_model *m, const nm_cli *cli, char *err, size_t len)
+{
+    int e = -1, v = -1;
+    if (cli->experiment != NULL) {
+        e = find_experiment(m, cli->experiment);
+        if (e < 0) {
+            if (m->n_experiment == 0) {
+                nm__format(err, len, "--experiment: unknown experiment '%s': the model has none",
+                           cli->experiment);
+                return -1;
+            }
+            nm__format(err, len, "--experiment: unknown experiment '%s'", cli->experiment);
+            nm__did_you_mean(err, len, cli->experiment, m->experiments, m->n_experiment,
+                             experiment_proper);
+            return -1;
+        }
+        if (m->experiments[e].base != NULL) {
+            nm__format(err, len, "--experiment: '%s' is a variant of '%s'; use --variant %s",
+                       cli->experiment, m->experiments[e].base, cli->experiment);
+            return -1;
+        }
+    }
+    if (cli->variant == NULL)
+        return e;
+    v = find_experiment(m, cli->variant);
+    if (v < 0) {
+        nm__format(err, len, "--variant: unknown variant '%s'", cli->variant);
+        if (m->n_experiment > 0)
+            nm__did_you_mean(err, len, cli->variant, m->experiments, m->n_experiment, variant_only);
+        else
+            nm__format(err + strlen(err), len - strlen(err), ": the model has none");
+        return -1;
+    }
+    const nm_experiment *ve = &m->experiments[v];
+    if (ve->base == NULL) {
+        nm__format(err, len, "--variant: '%s' is an experiment, not a variant; use --experiment %s",
+                   cli->variant, cli->variant);
+        return -1;
+    }
+    if (e >= 0 && strcmp(ve->base, m->experiments[e].name) != 0) {
+        nm__format(err, len, "--variant: '%s' is a variant of '%s', not of '%s'", cli->variant,
+                   ve->base, cli->experiment);
+        return -1;
+    }
+    return v;
+}
+
+/* A time for --t-end / --sample: a bare number in s, or with a unit of time. */
+static nm_status parse_time(const nm_model *m, const char *flag, const char *text, double *t,
+                            char *err, size_t len)
+{
+    static const double time_dim[NM_NDIM] = {0, 0, 1, 0, 0, 0, 0};
+    double dim[NM_NDIM];
+    int has_unit;
+    char why[512];
+    nm_status st = nm__parse_quantity(m, text, t, dim, &has_unit, why, sizeof why);
+    if (st != NM_OK) {
+        nm__format(err, len, "%s: %s", flag, why);
+        return st;
+    }
+    if (has_unit && !nm__same_dim(dim, time_dim)) {
+        nm__dim_mismatch(why, sizeof why, text, dim, flag, "s", time_dim);
+        nm__format(err, len, "%s: %s", flag, why);
+        return NM_ERR_UNIT;
+    }
+    return NM_OK;
+}
+
+static nm_status parse_positive(const char *flag, const char *text, double *x, char *err, size_t len)
+{
+    char *end;
+    errno = 0;
+    *x = strtod(text, &end);
+    while (*end == ' ')
+        end++;
+    if (end == text || *end != '\0' || !isfinite(*x) || !(*x > 0.0)) {
+        nm__format(err, len, "%s: expected a positive number, got '%s'", flag, text);
+        return NM_ERR_USAGE;
+    }
+    return NM_OK;
+}
+
+/* Apply everything but the run; 0, or the exit code after printing the error. */
+static int configure(nm_sim *sim, const nm_model *m, const nm_cli *cli)
+{
+    char err[NM_ERRLEN];
+    nm_status st;
+    int e = choose_experiment(m, cli, err, sizeof err);
+    if (e < 0 && (cli->experiment || cli->variant))
+        return usage_error("%s", err);
+    if (e >= 0 && (st = nm_sim_select(sim, m->experiments[e].name)))
+        return usage_error("%s", nm_sim_error(sim));
+
+    double t;
+    if (cli->t_end) {
+        if ((st = parse_time(m, "--t-end", cli->t_end, &t, err, sizeof err)))
+            return usage_error("%s", err);
+        if ((st = nm_sim_set_t_end(sim, t)))
+            return usage_error("--t-end: %s", nm_sim_error(sim));
+    }
+    if (cli->sample) {
+        if ((st = parse_time(m, "--sample", cli->sample, &t, err, sizeof err)))
+            return usage_error("%s", err);
+        if ((st = nm_sim_set_sample(sim, t)))
+            return usage_error("--sample: %s", nm_sim_error(sim));
+    }
+    if (cli->rtol || cli->atol) {
+        double rtol = sim->rtol, atol = sim->atol;
+        if (cli->rtol && (st = parse_positive("--rtol", cli->rtol, &rtol, err, sizeof err)))
+            return usage_error("%s", err);
+        if (cli->atol && (st = parse_positive("--atol", cli->atol, &atol, err, sizeof err)))
+            return usage_error("%s", err);
+        if ((st = nm_sim_set_tolerances(sim, rtol, atol)))
+            return usage_error("%s", nm_sim_error(sim));
+    }
+    if (cli->record && (st = nm_sim_record(sim, cli->record)))
+        return usage_error("--record: %s", nm_sim_error(sim));
+    for (int k = 0; k < cli->n_set; k++) {
+        const char *a = cli->set[k], *eq = strchr(a, '=');
+        if ((st = nm_sim_set_text(sim, a)) == NM_OK)
+            continue;
+        if (eq == NULL || st == NM_ERR_MEMORY)
+            return usage_error("--set: %s", nm_sim_error(sim));
+        /* "--set tau: ..." names the param as typed (trimmed). */
+        const char *s = a, *e_ = eq;
+        while (s < e_ && (*s == ' ' || *s == '\t'))
+            s++;
+        while (e_ > s && (e_[-1] == ' ' || e_[-1] == '\t'))
+            e_--;
+        fprintf(stderr, "error: --set %.*s: %s\n", (int)(e_ - s), s, nm_sim_error(sim));
+        return 2;
+    }
+    return 0;
+}
+
+int nm_main(int argc, char **argv, const nm_model *model)
+{
+    if (model == NULL) {
+        fputs("error: no model\n", stderr);
+        return 1;
+    }
+    nm_cli cli;
+    memset(&cli, 0, sizeof cli);
+    cli.set = malloc((argc > 0 ? (size_t)argc : 1) * sizeof *cli.set);
+    nm_sim *sim = nm_sim_create(model);
+    int rc;
+    if (cli.set == NULL || sim == NULL) {
+        fputs("error: out of memory\n", stderr);
+        rc = 1;
+        goto done;
+    }
+    if ((rc = parse_args(argc, argv, &cli)))
+        goto done;
+    if (cli.help) {
+        print_help(model);
+        rc = 0;
+        goto done;
+    }
+    if ((rc = configure(sim, model, &cli)))
+        goto done;
+    if (cli.list) {
+        rc = print_list(model, sim);
+        goto done;
+    }
+
+    FILE *out = stdout;
+    if (cli.out != NULL && strcmp(cli.out, "-") != 0) {
+        out = fopen(cli.out, "w");
+        if (out == NULL) {
+            rc = usage_error("--out: cannot open '%s' for writing: %s", cli.out, strerror(errno));
+            goto done;
+        }
+    }
+    nm_sink sink = nm_csv_sink(out);
+    nm_status st = nm_sim_run(sim, &sink);
+    if (out != stdout && fclose(out) != 0 && st == NM_OK) {
+        fprintf(stderr, "error: could not write '%s': %s\n", cli.out, strerror(errno));
+        rc = 1;
+        goto done;
+    }
+    if (st != NM_OK)
+        fprintf(stderr, "error: %s\n", nm_sim_error(sim));
+    rc = exit_code(st);
+done:
+    nm_sim_destroy(sim);
+    free(cli.set);
+    return rc;
+}
