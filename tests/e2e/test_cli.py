@@ -1,0 +1,71 @@
+"""The simulator's command line: bad flags and values give one line on
+stderr and a non-zero exit; a solver failure flushes what was computed."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+HERE = Path(__file__).parent
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--set", "kk=3"], "error: unknown param 'kk' (did you mean 'k'?)"),
+    (["--set", "k=500"], "error: value 500 of k is outside its bounds [0, 100] 1/s"),
+    (["--set", "k=3 m"], None),
+    (["--set", "k=3 furlong"], None),
+    (["--frobnicate"], "error: unknown option '--frobnicate' (see --help)"),
+    (["--t-end", "-1"], None),
+    (["--sample", "2 m"], None),
+    (["--experiment", "nope"], None),
+])
+def test_bad_arguments_give_one_line_and_nonzero_exit(sim, args, message):
+    r = sim("decay", *args)
+    assert r.code != 0
+    assert r.stdout == ""
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert lines[0].startswith("error: ")
+    if message:
+        assert lines[0] == message
+
+
+def test_wrong_dimension_names_both(sim):
+    r = sim("decay", "--set", "k=3 m")
+    assert "m (length)" in r.stderr and "1/s" in r.stderr
+
+
+def test_list_shows_params_with_units_and_bounds(sim):
+    r = sim("oscillator", "--list")
+    assert r.code == 0, r.stderr
+    for word in ["k", "N/m", "10000", "spring stiffness", "release", "stiff", "energy"]:
+        assert word in r.stdout
+
+
+def test_solver_failure_flushes_rows_and_names_the_state(nmc_build):
+    """x' = x^2/s from 1 blows up at t = 1 s."""
+    exe = nmc_build(HERE / "models" / "blowup.nm")
+    from conftest import run_sim
+    r = run_sim(exe)
+    assert r.code != 0
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    msg = lines[0]
+    assert msg.startswith("error: solver failed at t = 0.99"), msg
+    assert "x (blowup.nm:5)" in msg
+    t, x = r.column("t"), r.column("x")
+    assert t[-1] > 0.98 and t[-1] < 1.0
+    # the rows that were computed are right: x = 1/(1 - t)
+    assert np.max(np.abs(x - 1 / (1 - t)) * (1 - t)) < 1e-4
+
+
+def test_nmc_run_passes_arguments(tmp_path):
+    import subprocess
+    import sys
+    model = Path(__file__).resolve().parents[2] / "models" / "examples" / "decay.nm"
+    proc = subprocess.run([sys.executable, "-m", "nmc", "run", str(model), "--t-end", "1",
+                           "--sample", "0.5"], capture_output=True, text=True,
+                          env={**__import__("os").environ, "XDG_CACHE_HOME": str(tmp_path)})
+    assert proc.returncode == 0, proc.stderr
+    rows = proc.stdout.splitlines()
+    assert rows[0] == "t,x" and len(rows) == 5
+    assert float(rows[-1].split(",")[1]) == pytest.approx(np.exp(-2), rel=1e-5)

@@ -1,0 +1,224 @@
+/* nm_sim_run against problems with known answers, each with its tolerance. */
+#include "test_models.h"
+#include "test_util.h"
+
+/* x' = -k x: every sample against exp(-k t); rtol 1e-8 keeps the global
+ * relative error below 1e-6 over 2 s (k t <= 4). */
+static void decay_matches_exponential(void **state)
+{
+    (void)state;
+    nm_sim *sim = nm_sim_create(&nm_test_decay);
+    assert_non_null(sim);
+    assert_int_equal(nm_sim_set_tolerances(sim, 1e-8, 1e-12), NM_OK);
+    assert_int_equal(nm_sim_set_t_end(sim, 2.0), NM_OK);
+    assert_int_equal(nm_sim_set_sample(sim, 0.01), NM_OK);
+    mem_sink out;
+    nm_sink sink = mem_sink_of(&out);
+    assert_int_equal(nm_sim_run(sim, &sink), NM_OK);
+    assert_string_equal(nm_sim_error(sim), "");
+    assert_int_equal(out.began, 1);
+    assert_int_equal(out.ended, 1);
+    assert_int_equal(out.n, 1); /* no outputs declared: every state */
+    assert_string_equal(out.names[0], "t");
+    assert_string_equal(out.names[1], "x");
+    assert_string_equal(out.units[0], "s");
+    assert_int_equal(out.n_row, 201);
+    for (int r = 0; r < out.n_row; r++) {
+        double t = mem_at(&out, r, 0);
+        assert_true(t == r * 0.01 || (r == 200 && t == 2.0)); /* computed, not accumulated */
+        double want = exp(-2.0 * t);
+        if (fabs(mem_at(&out, r, 1) - want) > 1e-6 * want)
+            fail_msg("x(%g) = %.17g, want %.17g", t, mem_at(&out, r, 1), want);
+    }
+    assert_true(mem_at(&out, out.n_row - 1, 0) == 2.0);
+    mem_free(&out);
+    nm_sim_destroy(sim);
+}
+
+/* A param set through the API changes the dynamics; a rerun is independent. */
+static void decay_param_and_rerun(void **state)
+{
+    (void)state;
+    nm_sim *sim = nm_sim_create(&nm_test_decay);
+    assert_int_equal(nm_sim_set(sim, "k", 0.5), NM_OK);
+    assert_int_equal(nm_sim_set_tolerances(sim, 1e-8, 1e-12), NM_OK);
+    for (int run = 0; run < 2; run++) {
+        mem_sink out;
+        nm_sink sink = mem_sink_of(&out);
+        assert_int_equal(nm_sim_run(sim, &sink), NM_OK);
+        /* defaults without an experiment: t_end 1 s, sample t_end / 1000 */
+        assert_int_equal(out.n_row, 1001);
+        assert_near(mem_at(&out, 1000, 0), 1.0, 0.0);
+        assert_near(mem_at(&out, 1000, 1), exp(-0.5), 1e-6 * exp(-0.5));
+        mem_free(&out);
+    }
+    nm_sim_destroy(sim);
+}
+
+/* The grid ends at t_end also when t_end is not a multiple of sample, and a
+ * t_end within 1e-9 * sample of a grid point is not duplicated. */
+static void sample_grid_ends_at_t_end(void **state)
+{
+    (void)state;
+    nm_sim *sim = nm_sim_create(&nm_test_decay);
+    mem_sink out;
+    nm_sink sink = mem_sink_of(&out);
+    nm_sim_set_t_end(sim, 1.0);
+    nm_sim_set_sample(sim, 0.3);
+    assert_int_equal(nm_sim_run(sim, &sink), NM_OK);
+    assert_int_equal(out.n_row, 5);
+    assert_true(mem_at(&out, 3, 0) == 3 * 0.3);
+    assert_true(mem_at(&out, 4, 0) == 1.0);
+    mem_free(&out);
+
+    sink = mem_sink_of(&out);
+    nm_sim_set_t_end(sim, 0.3);
+    nm_sim_set_sample(sim, 0.1); /* 3 * 0.1 = 0.30000000000000004 */
+    assert_int_equal(nm_sim_run(sim, &sink), NM_OK);
+    assert_int_equal(out.n_row, 4);
+    assert_true(mem_at(&out, 3, 0) == 0.3);
+    mem_free(&out);
+    nm_sim_destroy(sim);
+}
+
+/* x' = step(0.5, 1): x = max(0, t - 0.5) exactly up to the solver's
+ * tolerance, which needs the restart at the breakpoint; z' = pulse(0.2,
+ * 0.1, 3): z = 3 * clamp(t - 0.2, 0, 0.1). */
+static void step_breakpoints(void **state)
+{
+    (void)state;
+    nm_sim *sim = nm_sim_create(&nm_test_step);
+    nm_sim_set_t_end(sim, 1.0);
+    nm_sim_set_sample(sim, 0.05);
+    mem_sink out;
+    nm_sink sink = mem_sink_of(&out);
+    assert_int_equal(nm_sim_run(sim, &sink), NM_OK);
+    assert_int_equal(out.n, 4);
+    assert_int_equal(out.n_row, 21);
+    int saw_break = 0;
+    for (int r = 0; r < out.n_row; r++) {
+        double t = mem_at(&out, r, 0);
+        double x = mem_at(&out, r, 1), z = mem_at(&out, r, 2);
+        double u = mem_at(&out, r, 3), w = mem_at(&out, r, 4);
+        assert_near(x, fmax(0.0, t - 0.5), 1e-8);
+        assert_near(z, 3.0 * fmin(fmax(t - 0.2, 0.0), 0.1), 1e-8);
+        /* right-continuous inputs: the sample at a jump shows the new value */
+        assert_near(u, t >= 0.5 ? 1.0 : 0.0, 0.0);
+        if (t == 0.5) {
+            saw_break = 1;
+            assert_near(u, 1.0, 0.0);
+            assert_near(x, 0.0, 1e-12);
+        }
+    }
+    assert_true(saw_break);
+    /* 0.2 and 0.30000000000000004 are grid points: pulse on at 0.2, off after 0.3 */
+    assert_near(mem_at(&out, 4, 4), 3.0, 0.0);
+    assert_near(mem_at(&out, 6, 4), 0.0, 0.0);
+    mem_free(&out);
+    nm_sim_destroy(sim);
+}
+
+/* A grid that never lands on the break still integrates across it. */
+static void step_break_between_samples(void **state)
+{
+    (void)state;
+    nm_sim *sim = nm_sim_create(&nm_test_step);
+    nm_sim_set_t_end(sim, 1.0);
+    nm_sim_set_sample(sim, 0.07);
+    mem_sink out;
+    nm_sink sink = mem_sink_of(&out);
+    assert_int_equal(nm_sim_run(sim, &sink), NM_OK);
+    for (int r = 0; r < out.n_row; r++) {
+        double t = mem_at(&out, r, 0);
+        assert_near(mem_at(&out, r, 1), fmax(0.0, t - 0.5), 1e-8);
+    }
+    assert_near(mem_at(&out, out.n_row - 1, 0), 1.0, 0.0);
+    mem_free(&out);
+    nm_sim_destroy(sim);
+}
+
+/* x' = x^2 blows up at t = 1: NM_ERR_SOLVER, one line naming the time,
+ * CVODE's reason and the dominating state with its declaration, the rows up
+ * to the failure delivered and the sink closed. */
+static void blowup_reports_failure(void **state)
+{
+    (void)state;
+    nm_sim *sim = nm_sim_create(&nm_test_blowup);
+    nm_sim_set_t_end(sim, 2.0);
+    nm_sim_set_sample(sim, 0.01);
+    mem_sink out;
+    nm_sink sink = mem_sink_of(&out);
+    assert_int_equal(nm_sim_run(sim, &sink), NM_ERR_SOLVER);
+    const char *err = nm_sim_error(sim);
+    print_message("blow-up: %s\n", err);
+    assert_non_null(strstr(err, "solver failed at t = "));
+    assert_non_null(strstr(err, "states dominating the local error: x (blowup.nm:3) "));
+    assert_null(strchr(err, '\n'));
+    assert_int_equal(out.ended, 1);
+    assert_true(out.n_row >= 90);
+    double t_last = mem_at(&out, out.n_row - 1, 0);
+    assert_true(t_last >= 0.9 && t_last < 1.0);
+    assert_near(mem_at(&out, 90, 1), 1.0 / (1.0 - 0.9), 1e-4);
+    double t_fail = strtod(strstr(err, "t = ") + 4, NULL);
+    assert_true(t_fail > t_last && t_fail < 1.0 + 1e-3);
+    mem_free(&out);
+    nm_sim_destroy(sim);
+}
+
+/* A model without states is only sampled. */
+static void stateless_model(void **state)
+{
+    (void)state;
+    nm_sim *sim = nm_sim_create(&nm_test_stateless);
+    nm_sim_set_sample(sim, 0.1);
+    mem_sink out;
+    nm_sink sink = mem_sink_of(&out);
+    assert_int_equal(nm_sim_run(sim, &sink), NM_OK);
+    assert_int_equal(out.n_row, 11);
+    assert_near(mem_at(&out, 4, 1), 0.5, 1e-12);
+    assert_near(mem_at(&out, 10, 1), 1.0, 0.0);
+    mem_free(&out);
+    nm_sim_destroy(sim);
+}
+
+/* The pendulum's push experiment (pulse 0.5..0.6 s) runs to the end. */
+static void pendulum_experiment_runs(void **state)
+{
+    (void)state;
+    nm_sim *sim = nm_sim_create(&nm_test_pendulum);
+    mem_sink out;
+    nm_sink sink = mem_sink_of(&out);
+    assert_int_equal(nm_sim_run(sim, &sink), NM_OK);
+    assert_int_equal(out.n_row, 3001);
+    assert_int_equal(out.n, 3);
+    assert_string_equal(out.names[2], "push");
+    assert_near(mem_at(&out, 500, 2), 40.0, 0.0);
+    assert_near(mem_at(&out, 599, 2), 40.0, 0.0);
+    assert_near(mem_at(&out, 600, 2), 0.0, 0.0);
+    mem_free(&out);
+    nm_sim_destroy(sim);
+}
+
+static void destroy_null(void **state)
+{
+    (void)state;
+    nm_sim_destroy(NULL);
+    assert_string_equal(nm_status_str(NM_ERR_SOLVER), "NM_ERR_SOLVER");
+    assert_string_equal(nm_status_str(NM_OK), "NM_OK");
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(decay_matches_exponential),
+        cmocka_unit_test(decay_param_and_rerun),
+        cmocka_unit_test(sample_grid_ends_at_t_end),
+        cmocka_unit_test(step_breakpoints),
+        cmocka_unit_test(step_break_between_samples),
+        cmocka_unit_test(blowup_reports_failure),
+        cmocka_unit_test(stateless_model),
+        cmocka_unit_test(pendulum_experiment_runs),
+        cmocka_unit_test(destroy_null),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}
