@@ -1,0 +1,81 @@
+"""Lowering: SI values, declared units for bare numbers, dependency order,
+and the generated C compared with a checked-in golden file."""
+import os
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from nmc.emit_c import emit_c
+from nmc.pipeline import front_end
+
+REPO = Path(__file__).resolve().parents[2]
+GOLDEN = Path(__file__).parent / "golden"
+
+
+def lower(src):
+    return front_end(textwrap.dedent(src).lstrip(), "m.nm")
+
+
+def test_bare_numbers_take_the_declared_unit():
+    ir = lower("""
+    model m
+    param a = 5 : mm
+    param Kp = 1200 N*m/rad in [0, 3000]
+    param tau = 35 ms in [0, 100]
+    state x : mm = 2
+    x' = 0 m/s
+    experiment e { set tau = 40 }
+    """)
+    p = {q.name: q for q in ir.params}
+    assert p["a"].value.value == pytest.approx(0.005)
+    assert (p["Kp"].lo, p["Kp"].hi) == (0.0, 3000.0)
+    assert p["tau"].hi == pytest.approx(0.1)
+    assert ir.states[0].value.value == pytest.approx(0.002)
+    assert ir.experiments[0].sets == [("tau", pytest.approx(0.04))]
+
+
+def test_params_and_lets_in_dependency_order():
+    ir = lower("""
+    model m
+    param b = 2 * a
+    param a = 3
+    let y = z + 1
+    let z = a
+    """)
+    assert [q.name for q in ir.params] == ["a", "b"]
+    assert [q.name for q in ir.lets] == ["z", "y"]
+
+
+def test_consts_are_folded():
+    ir = lower("""
+    model m
+    const g = 9.81 m/s^2
+    const h = 2 * g
+    let w = h
+    """)
+    assert ir.lets[0].value.value == pytest.approx(19.62)
+
+
+def test_variant_merges_its_base():
+    ir = lower("""
+    model m
+    param k = 1 in [0, 10]
+    experiment e {
+      duration 2 s
+      set k = 2
+    }
+    variant v of e { set k = 3 }
+    """)
+    e, v = ir.experiments
+    assert (v.duration, v.sample, v.sets, v.base) == (2.0, 0.002, [("k", 3.0)], "e")
+
+
+def test_generated_c_matches_golden():
+    src = REPO / "models" / "examples" / "oscillator.nm"
+    c = emit_c(front_end(src.read_text(), "oscillator.nm"))
+    golden = GOLDEN / "oscillator.c"
+    if os.environ.get("NM_UPDATE_GOLDEN"):
+        golden.parent.mkdir(exist_ok=True)
+        golden.write_text(c)
+    assert c == golden.read_text(), "generated C changed; rerun with NM_UPDATE_GOLDEN=1 if intended"
