@@ -37,3 +37,12 @@ if(NM_SANITIZE)
 endif()
 file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/nmrt-link.txt CONTENT
   "${_nmrt_sanitize}-I${CMAKE_CURRENT_SOURCE_DIR}/include $<TARGET_FILE:nmrt> -lsundials_cvode -lsundials_nvecserial -lsundials_sunlinsoldense -lsundials_sunmatrixdense -lm\n")
+
+# The same line for an installed libnmrt, written at install time so that
+# `cmake --install --prefix P` gets P; `nmc build` looks in <prefix>/share/nm.
+set(_nmrt_libs "-lsundials_cvode -lsundials_nvecserial -lsundials_sunlinsoldense -lsundials_sunmatrixdense -lm")
+install(CODE "
+  file(WRITE \"\$ENV{DESTDIR}\${CMAKE_INSTALL_PREFIX}/share/nm/nmrt-link.txt\"
+       \"${_nmrt_sanitize}-I\${CMAKE_INSTALL_PREFIX}/${CMAKE_INSTALL_INCLUDEDIR} \${CMAKE_INSTALL_PREFIX}/${CMAKE_INSTALL_LIBDIR}/$<TARGET_FILE_NAME:nmrt> ${_nmrt_libs}\\n\")
+  message(STATUS \"Installing: \$ENV{DESTDIR}\${CMAKE_INSTALL_PREFIX}/share/nm/nmrt-link.txt\")
+")

@@ -177,3 +177,4 @@ class Module:
     title: str
     name_pos: SourcePos
     decls: list
+    text: str = ""        # the source, for quoting constructs (delay audit)

@@ -13,6 +13,7 @@ class Builtin:
     rule: str        # how units propagate: see check.py's _call_dim
     c_name: str      # C function the emitter calls
     stimulus: bool = False  # a function of t with breakpoints
+    keywords: tuple = ()    # named arguments it accepts
 
 
 _MATH_1 = {
@@ -37,6 +38,7 @@ BUILTINS.update({
     "sine": Builtin("sine", 2, 3, "sine", "nm_sine", True),
     "noise": Builtin("noise", 3, 3, "noise", "nm_noise", True),
     "table": Builtin("table", 2, 2, "table", "nm_table_at", True),
+    "delay": Builtin("delay", 2, 2, "delay", "nm_delayed", keywords=("history",)),
 })
 
 # Names with a fixed meaning; a declaration may not shadow them.
@@ -47,4 +49,4 @@ RESERVED = set(BUILTINS) | set(BUILTIN_NAMES)
 # Stimulus arguments that are times or other run constants, by position:
 # they fix the breakpoints, so they may depend only on params and consts.
 STATIC_ARGS = {"step": (0,), "pulse": (0, 1), "ramp": (0, 1), "sine": (), "noise": (1, 2),
-               "table": ()}
+               "table": (), "delay": (1,)}

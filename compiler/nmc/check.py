@@ -119,9 +119,10 @@ def check_calls(flat: FlatModel, errors: list) -> None:
         for n in walk(expr):
             if isinstance(n, ast.Call) and n.func in BUILTINS:
                 b = BUILTINS[n.func]
-                if n.kwargs:
-                    errors.append(ArgumentError(n.kwargs[0][2], f"{n.func}() takes no argument "
-                                                f"named '{n.kwargs[0][0]}'"))
+                for name, _, kpos in n.kwargs:
+                    if name not in b.keywords:
+                        errors.append(ArgumentError(kpos, f"{n.func}() takes no argument named "
+                                                    f"'{name}'" + did_you_mean(name, b.keywords)))
                 got = len(n.args)
                 if not b.min_args <= got <= b.max_args:
                     want = str(b.min_args) if b.min_args == b.max_args else f"{b.min_args} or {b.max_args}"
@@ -169,8 +170,9 @@ def check_static(flat: FlatModel, errors: list) -> None:
             if isinstance(n, ast.Ref) and n.name not in allowed and n.name != "pi" and n.name in (
                     set(flat.symbols) | {"t"}):
                 bad = "time" if n.name == "t" else f"{kind_of(flat.symbols[n.name])} '{n.name}'"
-            elif isinstance(n, ast.Call) and n.func in BUILTINS and BUILTINS[n.func].stimulus:
-                bad = f"the stimulus {n.func}()"
+            elif isinstance(n, ast.Call) and n.func in BUILTINS and (
+                    BUILTINS[n.func].stimulus or n.func == "delay"):
+                bad = f"the stimulus {n.func}()" if n.func != "delay" else "a delay"
             if bad:
                 errors.append(NotConstant(n.pos, f"{what} cannot depend on {bad}; {why}"))
                 return
@@ -191,6 +193,9 @@ def check_static(flat: FlatModel, errors: list) -> None:
             require_no_signals(flat, d.default, f"the default of input '{name}'", errors)
     for _, expr in expressions(flat):
         for n in walk(expr):
+            if isinstance(n, ast.Call) and n.func == "delay":
+                for name, value, _ in n.kwargs:
+                    require_no_signals(flat, value, "the history of a delay", errors)
             if isinstance(n, ast.Call) and n.func in STATIC_ARGS:
                 for i in STATIC_ARGS[n.func]:
                     if i < len(n.args):
@@ -207,13 +212,18 @@ def check_static(flat: FlatModel, errors: list) -> None:
 
 
 def require_no_signals(flat, expr, what, errors):
-    """An input's value may use t, params, consts and stimuli, not the model's signals."""
+    """An input's value (or a delay's history) may use t, params, consts and
+    stimuli, not the model's signals or delays."""
     for n in walk(expr):
         if isinstance(n, ast.Ref) and n.name in flat.symbols and \
                 kind_of(flat.symbols[n.name]) in SIGNAL_KINDS:
             errors.append(NotConstant(n.pos, f"{what} cannot depend on "
-                                      f"{kind_of(flat.symbols[n.name])} '{n.name}'; an input is "
+                                      f"{kind_of(flat.symbols[n.name])} '{n.name}'; it is "
                                       "a function of time and params only"))
+            return
+        if isinstance(n, ast.Call) and n.func == "delay":
+            errors.append(NotConstant(n.pos, f"{what} cannot contain a delay; delay the "
+                                      "quantity where it is used"))
             return
 
 
@@ -441,6 +451,15 @@ class Dims:
         if rule == "noise":
             need(1, TIME, "a time")
             need(2, DIMENSIONLESS, "a whole number (the seed)")
+            return args[0]
+        if rule == "delay":
+            need(1, TIME, "a time")
+            for name, value, _ in e.kwargs:
+                h = self._num_or_bool(value)
+                if name == "history" and ANY not in (h, args[0]) and h != args[0]:
+                    raise UnitMismatch(value.pos, f"the history of a delay must be in the "
+                                       f"delayed quantity's unit, {args[0].describe()}, "
+                                       f"not {h.describe()}")
             return args[0]
         raise TypeError(rule)
 

@@ -30,6 +30,7 @@ class FlatModel:
     stray_derivatives: list = field(default_factory=list)  # of names that are no state
     outputs: list = field(default_factory=list)      # Output decls, in order
     experiments: list = field(default_factory=list)  # merged Experiments
+    text: str = ""                                   # the source text
 
 
 def kind_of(decl) -> str:
@@ -39,7 +40,7 @@ def kind_of(decl) -> str:
 
 def elaborate(module: ast.Module, errors: list[NmError]) -> FlatModel:
     """Flatten ``module``; append diagnostics to ``errors``."""
-    flat = FlatModel(module.name, module.title, module.file)
+    flat = FlatModel(module.name, module.title, module.file, text=module.text)
     fns: dict[str, ast.Function] = {}
     exps: dict[str, ast.Experiment] = {}
 

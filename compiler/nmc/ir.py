@@ -29,6 +29,26 @@ class TableRef(ast.Expr):
     index: int
 
 
+@dataclass(frozen=True)
+class DelayRef(ast.Expr):
+    """delay(x, T) after lowering: an index into IRModel.delays."""
+
+    index: int
+
+
+@dataclass
+class Delay:
+    """One delay(x, T[, history = h]) of the model (exact or Padé at run time)."""
+
+    index: int
+    pos: SourcePos
+    source: ast.Expr      # x, in which inner delays are DelayRefs
+    time: ast.Expr        # T: params and consts only
+    history: ast.Expr | None  # value for t - T < 0, a function of t; None: x at t = 0
+    text: str             # as written, for the audit and runtime messages
+    lets: list = field(default_factory=list)  # names of the lets x needs, in order
+
+
 @dataclass
 class Table:
     path: str
@@ -77,6 +97,7 @@ class IRModel:
     declared_outputs: list = field(default_factory=list)  # signal names
     experiments: list = field(default_factory=list)
     tables: list = field(default_factory=list)
+    delays: list = field(default_factory=list)
 
     @property
     def signals(self) -> list:
@@ -144,6 +165,8 @@ def lower(flat: FlatModel, errors: list[NmError]) -> IRModel:
                 return ast.Num(n.pos, consts[n.name], dims.of_symbol(n.name), str(consts[n.name]))
             if isinstance(n, ast.Call) and n.func == "table":
                 return _table(n, flat.file, ir, tables, errors)
+            if isinstance(n, ast.Call) and n.func == "delay" and len(n.args) == 2:
+                return _delay(n, flat.text, ir, errors)
             return n
         return map_expr(expr, node)
 
@@ -191,7 +214,53 @@ def lower(flat: FlatModel, errors: list[NmError]) -> IRModel:
             ir.declared_outputs.append(o.name)
     for e in flat.experiments:
         ir.experiments.append(_experiment(e, flat, consts, value, fold, errors))
+    _slice_lets(ir)
     return ir
+
+
+def _delay(call, text, ir, errors):
+    """Register delay(x, T[, history]); a constant zero delay is x itself."""
+    source, time = call.args
+    history = next((v for k, v, _ in call.kwargs if k == "history"), None)
+    try:
+        constant = evaluate(time, {})
+    except NotConstantError:
+        constant = None  # depends on params: checked when the run starts
+    except (ArithmeticError, ValueError):
+        constant = None
+    if constant is not None and constant < 0:
+        errors.append(NotConstant(time.pos, f"a delay cannot be negative (this is {constant:g} s)"))
+    if constant == 0:
+        return source
+    d = Delay(len(ir.delays), call.pos, source, time, history, _quote(text, call.pos))
+    ir.delays.append(d)
+    return DelayRef(call.pos, d.index)
+
+
+def _quote(text: str, pos: SourcePos) -> str:
+    """The source text of a span, on one line."""
+    lines = text.splitlines()
+    if not 1 <= pos.line <= len(lines):
+        return "delay(...)"
+    if pos.end_line == pos.line:
+        return lines[pos.line - 1][pos.col - 1:pos.end_col - 1]
+    parts = [lines[pos.line - 1][pos.col - 1:]] + lines[pos.line:pos.end_line - 1] + \
+        [lines[pos.end_line - 1][:pos.end_col - 1]]
+    return " ".join(p.strip() for p in parts)
+
+
+def _slice_lets(ir: IRModel) -> None:
+    """For each delay, the lets its source needs, in evaluation order."""
+    by_name = {q.name: q for q in ir.lets}
+    order = {q.name: i for i, q in enumerate(ir.lets)}
+    for d in ir.delays:
+        need, todo = set(), [d.source]
+        while todo:
+            for n in walk(todo.pop()):
+                if isinstance(n, ast.Ref) and n.name in by_name and n.name not in need:
+                    need.add(n.name)
+                    todo.append(by_name[n.name].value)
+        d.lets = sorted(need, key=order.get)
 
 
 def _const(expr, env, errors) -> float:

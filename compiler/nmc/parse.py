@@ -291,7 +291,7 @@ def parse(text: str, file: str = "<input>") -> ast.Module:
     except lark.UnexpectedEOF:
         raise NmSyntaxError(_end_pos(text, file), "unexpected end of file") from None
     try:
-        return _module(tree, file)
+        return _module(tree, file, text)
     except lark.exceptions.VisitError as e:
         if isinstance(e.orig_exc, NmSyntaxError):
             raise e.orig_exc from None
@@ -335,7 +335,7 @@ def _end_pos(text: str, file: str) -> SourcePos:
     return SourcePos(file, len(lines), len(lines[-1]) + 1, len(lines), len(lines[-1]) + 2)
 
 
-def _module(tree, file: str) -> ast.Module:
+def _module(tree, file: str, text: str) -> ast.Module:
     items = _Build(file).transform(tree)
     (name, title, name_pos), *body = items
     decls = []
@@ -344,4 +344,4 @@ def _module(tree, file: str) -> ast.Module:
             decls.extend(item)
         else:
             decls.append(item)
-    return ast.Module(file, name, title, name_pos, decls)
+    return ast.Module(file, name, title, name_pos, decls, text)

@@ -178,21 +178,23 @@ static void print_table(const char *title, const char *const *head, int ncol, in
             if (w > width[j])
                 width[j] = w;
         }
+    char line[2048];
     for (int r = -1; r < nrow; r++) {
-        fputs("  ", stdout);
+        size_t used = 0;
+        nm__format(line, sizeof line, "  ");
         for (int j = 0; j < ncol; j++) {
             if (r < 0)
                 nm__format(buf, sizeof buf, "%s", head[j]);
             else
                 cell(c, r, j, buf, sizeof buf);
-            if (j == ncol - 1) {
-                /* no trailing blanks after the last column */
-                fputs(buf, stdout);
-            } else {
-                printf("%s%*s", buf, width[j] - display_width(buf) + 2, "");
-            }
+            used = strlen(line);
+            int pad = j == ncol - 1 ? 0 : width[j] - display_width(buf) + 2;
+            nm__format(line + used, sizeof line - used, "%s%*s", buf, pad, "");
         }
-        fputc('\n', stdout);
+        used = strlen(line);
+        while (used > 0 && line[used - 1] == ' ') /* an empty last column */
+            line[--used] = '\0';
+        puts(line);
     }
 }
 
@@ -292,7 +294,7 @@ static int print_list(const nm_model *m, const nm_sim *sim)
     static const char *const exp_head[] = {"name", "kind", "of", "duration", "sample"};
     print_table("experiments", exp_head, 5, m->n_experiment, experiment_cell, &c);
     if (m->n_experiment > 0)
-        printf("  (* runs without --experiment or --variant)\n");
+        printf("  (* the one these flags run)\n");
     free(idx);
     return ferror(stdout) ? 1 : 0;
 }
@@ -327,11 +329,11 @@ static int choose_experiment(const nm_model *m, const nm_cli *cli, char *err, si
         e = find_experiment(m, cli->experiment);
         if (e < 0) {
             if (m->n_experiment == 0) {
-                nm__format(err, len, "--experiment: unknown experiment '%s': the model has none",
+                nm__format(err, len, "unknown experiment '%s': the model has none",
                            cli->experiment);
                 return -1;
             }
-            nm__format(err, len, "--experiment: unknown experiment '%s'", cli->experiment);
+            nm__format(err, len, "unknown experiment '%s'", cli->experiment);
             nm__did_you_mean(err, len, cli->experiment, m->experiments, m->n_experiment,
                              experiment_proper);
             return -1;
@@ -346,7 +348,7 @@ static int choose_experiment(const nm_model *m, const nm_cli *cli, char *err, si
         return e;
     v = find_experiment(m, cli->variant);
     if (v < 0) {
-        nm__format(err, len, "--variant: unknown variant '%s'", cli->variant);
+        nm__format(err, len, "unknown variant '%s'", cli->variant);
         if (m->n_experiment > 0)
             nm__did_you_mean(err, len, cli->variant, m->experiments, m->n_experiment, variant_only);
         else
@@ -435,22 +437,28 @@ static int configure(nm_sim *sim, const nm_model *m, const nm_cli *cli)
         if ((st = nm_sim_set_tolerances(sim, rtol, atol)))
             return usage_error("%s", nm_sim_error(sim));
     }
-    if (cli->record && (st = nm_sim_record(sim, cli->record)))
+    if (cli->record && (st = nm_sim_record(sim, cli->record))) {
+        if (st == NM_ERR_NAME) /* "unknown signal 'x'" says it all */
+            return usage_error("%s", nm_sim_error(sim));
         return usage_error("--record: %s", nm_sim_error(sim));
+    }
     for (int k = 0; k < cli->n_set; k++) {
         const char *a = cli->set[k], *eq = strchr(a, '=');
-        if ((st = nm_sim_set_text(sim, a)) == NM_OK)
+        st = nm_sim_set_text(sim, a);
+        if (st == NM_OK)
             continue;
-        if (eq == NULL || st == NM_ERR_MEMORY)
+        /* An unknown name or a value out of bounds says what it is about; a
+         * value that does not parse or has the wrong unit gets the param. */
+        if (st == NM_ERR_NAME || st == NM_ERR_BOUNDS || st == NM_ERR_MEMORY)
+            return usage_error("%s", nm_sim_error(sim));
+        if (eq == NULL)
             return usage_error("--set: %s", nm_sim_error(sim));
-        /* "--set tau: ..." names the param as typed (trimmed). */
         const char *s = a, *e_ = eq;
         while (s < e_ && (*s == ' ' || *s == '\t'))
             s++;
         while (e_ > s && (e_[-1] == ' ' || e_[-1] == '\t'))
             e_--;
-        fprintf(stderr, "error: --set %.*s: %s\n", (int)(e_ - s), s, nm_sim_error(sim));
-        return 2;
+        return usage_error("--set %.*s: %s", (int)(e_ - s), s, nm_sim_error(sim));
     }
     return 0;
 }

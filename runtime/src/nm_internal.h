@@ -46,8 +46,8 @@ void nm__format(char *buf, size_t len, const char *fmt, ...)
 int nm__edit_distance(const char *a, const char *b, int limit);
 
 /*
- * The candidate nearest to name within edit distance 2 (NULL if none; the
- * first one wins a tie). get(items, i) returns the i-th candidate's name, so
+ * The candidate nearest to name within edit distance 2 (NULL if none;
+ * ties go to the nearest ignoring case, then the first). get(items, i) returns the i-th candidate's name, so
  * params, signals and experiments are searched alike.
  */
 typedef const char *(*nm__name_fn)(const void *items, int i);
@@ -73,7 +73,7 @@ void nm__dim_unit(const double dim[NM_NDIM], char *buf, size_t len);
 const char *nm__dim_name(const double dim[NM_NDIM]);
 
 /*
- * "40 m is a length, tau needs s (time)": quantity as typed, its dimension,
+ * "40 m is m (length), tau needs s (time)": quantity as typed, its dimension,
  * who needs what (need_unit may be NULL: the SI unit of need is written).
  */
 void nm__dim_mismatch(char *buf, size_t len, const char *quantity,

@@ -122,35 +122,21 @@ static void on_cvode_error(int error_code, const char *module, const char *funct
         return;
     nm__format(r->cvode_msg, sizeof r->cvode_msg, "%s", msg ? msg : "");
     size_t n = strlen(r->cvode_msg);
-    while (n > 0 && (r->cvode_msg[n - 1] == ' ' || r->cvode_msg[n - 1] == '\n'))
+    /* our message goes on after it: no final full stop or blank */
+    while (n > 0 && strchr(" \n.", r->cvode_msg[n - 1]) != NULL)
         r->cvode_msg[--n] = '\0';
 }
 
 /*
- * "solver failed at t = 0.99873 s: <reason>; states dominating the local
- * error: x (decay.nm:7) 97%, ...": states ranked by their weighted local
- * error |ele_i * w_i|, which is what CVODE's error test measures, with each
- * one's share of the sum of squares.
+ * Weighted contributions c[i] and their shares of the sum of squares, scaled
+ * by the largest finite term so nothing overflows; non-finite terms share
+ * everything between them. Returns the sum (0: nothing to rank).
  */
-static void solver_failure(nm_run *r, const char *reason)
+static double rank_terms(double *c, int n, double *cmax_out, int *n_inf_out)
 {
-    double t = r->t_fail_hint;
-    if (r->cvode != NULL)
-        CVodeGetCurrentTime(r->cvode, &t);
-    nm__fail(r->sim, NM_ERR_SOLVER, "solver failed at t = %.6g s: %s", t, reason);
-
-    int n = r->model->n_state;
-    if (r->cvode == NULL || n <= 0 || CVodeGetEstLocalErrors(r->cvode, r->ele) != CV_SUCCESS
-        || CVodeGetErrWeights(r->cvode, r->ewt) != CV_SUCCESS)
-        return;
-    const double *ele = N_VGetArrayPointer(r->ele), *w = N_VGetArrayPointer(r->ewt);
-    double *c = malloc((size_t)n * sizeof *c);
-    if (c == NULL)
-        return;
-    double cmax = 0.0;
+    double cmax = 0.0, total = 0.0;
     int n_inf = 0;
     for (int i = 0; i < n; i++) {
-        c[i] = fabs(ele[i] * w[i]);
         if (isnan(c[i]))
             c[i] = HUGE_VAL;
         if (isinf(c[i]))
@@ -158,18 +144,71 @@ static void solver_failure(nm_run *r, const char *reason)
         else if (c[i] > cmax)
             cmax = c[i];
     }
-    /* Shares of the sum of squares, scaled by the largest finite term so
-     * nothing overflows; non-finite terms share everything between them. */
-    double total = 0.0;
-    for (int i = 0; i < n; i++)
-        total += n_inf ? (isinf(c[i]) ? 1.0 : 0.0) : (c[i] / cmax) * (c[i] / cmax);
-    if (n_inf == 0 && cmax == 0.0)
-        total = 0.0;
+    for (int i = 0; i < n; i++) {
+        if (n_inf)
+            total += isinf(c[i]) ? 1.0 : 0.0;
+        else if (cmax > 0.0)
+            total += (c[i] / cmax) * (c[i] / cmax);
+    }
+    *cmax_out = cmax;
+    *n_inf_out = n_inf;
+    return total;
+}
+
+/*
+ * t cut (not rounded) to 6 significant digits, so that a failure just before
+ * a singularity at t = 1 reads 0.999999, never 1.
+ */
+static double truncate6(double t)
+{
+    if (!(t > 0.0) || !isfinite(t))
+        return t;
+    double scale = pow(10.0, 5.0 - floor(log10(t)));
+    double cut = floor(t * scale + 1e-6) / scale; /* 1e-6: 0.1 * 1e6 is 99999.99... */
+    return cut;
+}
+
+/*
+ * "solver failed at t = 0.99873 s: <reason>; states dominating the local
+ * error: x (decay.nm:7) 97%, ...": states ranked by their weighted local
+ * error |ele_i * w_i|, which is what CVODE's error test measures, with each
+ * one's share of the sum of squares (top 3). After a convergence failure
+ * CVODE has no local error estimate (all zero); then the states are ranked
+ * by their weighted rate of change |y'_i * w_i| instead, and said so.
+ */
+static void solver_failure(nm_run *r, const char *reason)
+{
+    double t = r->t_fail_hint;
+    if (r->cvode != NULL)
+        CVodeGetCurrentTime(r->cvode, &t);
+    nm__fail(r->sim, NM_ERR_SOLVER, "solver failed at t = %.6g s: %s", truncate6(t), reason);
+
+    int n = r->model->n_state;
+    if (r->cvode == NULL || n <= 0 || CVodeGetErrWeights(r->cvode, r->ewt) != CV_SUCCESS)
+        return;
+    double *c = malloc((size_t)n * sizeof *c);
+    if (c == NULL)
+        return;
+    const double *w = N_VGetArrayPointer(r->ewt), *v = N_VGetArrayPointer(r->ele);
+    const char *label = "states dominating the local error";
+    double cmax = 0.0, total = 0.0;
+    int n_inf = 0;
+    if (CVodeGetEstLocalErrors(r->cvode, r->ele) == CV_SUCCESS) {
+        for (int i = 0; i < n; i++)
+            c[i] = fabs(v[i] * w[i]);
+        total = rank_terms(c, n, &cmax, &n_inf);
+    }
+    if (total == 0.0 && CVodeGetDky(r->cvode, t, 1, r->ele) == CV_SUCCESS) {
+        label = "no local error estimate; states changing fastest";
+        for (int i = 0; i < n; i++)
+            c[i] = fabs(v[i] * w[i]);
+        total = rank_terms(c, n, &cmax, &n_inf);
+    }
     if (total > 0.0) {
         char *msg = r->sim->error;
         size_t len = sizeof r->sim->error;
         size_t used = strlen(msg);
-        nm__format(msg + used, len - used, "; states dominating the local error:");
+        nm__format(msg + used, len - used, "; %s:", label);
         for (int k = 0; k < 3 && k < n; k++) {
             int best = -1;
             for (int i = 0; i < n; i++)
@@ -178,7 +217,7 @@ static void solver_failure(nm_run *r, const char *reason)
             double share = n_inf ? (isinf(c[best]) ? 1.0 : 0.0)
                                  : (c[best] / cmax) * (c[best] / cmax);
             share /= total;
-            if (share <= 0.0)
+            if (share < 0.005 && k > 0) /* does not dominate anything */
                 break;
             const nm_signal_info *s = &r->model->signals[best];
             used = strlen(msg);
@@ -238,7 +277,8 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
     r->cvode = CVodeCreate(CV_BDF, r->ctx);
     if ((st = sun_check(r, r->cvode ? 0 : NM_SUN_NULL, "CVodeCreate")))
         return st;
-    if ((st = sun_check(r, CVodeSetErrHandlerFn(r->cvode, on_cvode_error, r), "CVodeSetErrHandlerFn")))
+    st = sun_check(r, CVodeSetErrHandlerFn(r->cvode, on_cvode_error, r), "CVodeSetErrHandlerFn");
+    if (st)
         return st;
 
     double *x0 = N_VGetArrayPointer(r->y);
@@ -367,7 +407,8 @@ static nm_status integrate(nm_run *r, const nm_sink *sink, double t_end, double 
         return st;
     if ((st = next_break(r, 0.0, &b)))
         return st;
-    if (has_solver && (st = sun_check(r, CVodeSetStopTime(r->cvode, fmin(b, t_end)), "CVodeSetStopTime")))
+    if (has_solver
+        && (st = sun_check(r, CVodeSetStopTime(r->cvode, fmin(b, t_end)), "CVodeSetStopTime")))
         return st;
 
     for (long k = 0;; k++) {
@@ -389,7 +430,9 @@ static nm_status integrate(nm_run *r, const nm_sink *sink, double t_end, double 
             fresh = 1;
             if ((st = next_break(r, b, &b)))
                 return st;
-            if (has_solver && (st = sun_check(r, CVodeSetStopTime(r->cvode, fmin(b, t_end)), "CVodeSetStopTime")))
+            if (has_solver
+                && (st = sun_check(r, CVodeSetStopTime(r->cvode, fmin(b, t_end)),
+                                   "CVodeSetStopTime")))
                 return st;
         }
 
@@ -410,14 +453,13 @@ static nm_status integrate(nm_run *r, const nm_sink *sink, double t_end, double 
 
 nm_status nm_sim_run(nm_sim *sim, const nm_sink *sink)
 {
-    if (sim == NULL)
+    if (sim == NULL) {
+        if (sink != NULL && sink->end != NULL)
+            sink->end(sink->ctx);
         return NM_ERR_USAGE;
+    }
     sim->error[0] = '\0';
     const nm_model *m = sim->model;
-    if (m->n_state > 0 && (m->rhs == NULL || m->initial == NULL))
-        return nm__fail(sim, NM_ERR_USAGE, "model %s has no rhs or initial function",
-                        m->name ? m->name : "?");
-
     nm_run r;
     memset(&r, 0, sizeof r);
     r.sim = sim;
@@ -427,18 +469,21 @@ nm_status nm_sim_run(nm_sim *sim, const nm_sink *sink)
     r.ev.t_seg = 0.0;
     double t_end = nm__t_end(sim), sample = nm__sample(sim);
 
-    nm_status st = run_alloc(&r);
-    int began = 0;
-    if (st == NM_OK && sink != NULL) {
-        began = 1;
-        if (sink->begin != NULL)
-            st = sink->begin(sink->ctx, r.n_record, r.names, r.units);
+    nm_status st = NM_OK;
+    if (m->n_state > 0 && (m->rhs == NULL || m->initial == NULL))
+        st = nm__fail(sim, NM_ERR_USAGE, "model %s has no rhs or initial function",
+                      m->name ? m->name : "?");
+    if (st == NM_OK)
+        st = run_alloc(&r);
+    if (st == NM_OK && sink != NULL && sink->begin != NULL) {
+        st = sink->begin(sink->ctx, r.n_record, r.names, r.units);
         if (st != NM_OK)
             nm__fail(sim, st, "could not write the header (%s)", nm_status_str(st));
     }
     if (st == NM_OK)
         st = integrate(&r, sink, t_end, sample);
-    if (began && sink->end != NULL) {
+    /* Every row computed so far has gone to the sink; close it in any case. */
+    if (sink != NULL && sink->end != NULL) {
         nm_status end = sink->end(sink->ctx);
         if (st == NM_OK && end != NM_OK)
             st = nm__fail(sim, end, "could not finish the output (%s)", nm_status_str(end));

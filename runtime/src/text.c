@@ -1,4 +1,5 @@
 /* Error messages and name look-up shared by the runtime's files. */
+#include <ctype.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -33,7 +34,7 @@ nm_status nm__fail(nm_sim *sim, nm_status status, const char *fmt, ...)
     return status;
 }
 
-int nm__edit_distance(const char *a, const char *b, int limit)
+static int edit_distance(const char *a, const char *b, int limit, int fold_case)
 {
     size_t la = strlen(a), lb = strlen(b);
     if ((la > lb ? la - lb : lb - la) > (size_t)limit)
@@ -49,7 +50,12 @@ int nm__edit_distance(const char *a, const char *b, int limit)
     for (size_t i = 1; i <= la; i++) {
         cur[0] = (int)i;
         for (size_t j = 1; j <= lb; j++) {
-            int sub = prev[j - 1] + (a[i - 1] != b[j - 1]);
+            char ca = a[i - 1], cb = b[j - 1];
+            if (fold_case) {
+                ca = (char)tolower((unsigned char)ca);
+                cb = (char)tolower((unsigned char)cb);
+            }
+            int sub = prev[j - 1] + (ca != cb);
             int del = prev[j] + 1, ins = cur[j - 1] + 1;
             int m = sub < del ? sub : del;
             cur[j] = m < ins ? m : ins;
@@ -65,17 +71,28 @@ done:
     return d;
 }
 
+int nm__edit_distance(const char *a, const char *b, int limit)
+{
+    return edit_distance(a, b, limit, 0);
+}
+
+/* Within 2 edits; among those the nearest ignoring case ("kk" is nearer
+ * "Kp" than "m"), then the nearest with case, then the first. */
 const char *nm__nearest(const char *name, const void *items, int n, nm__name_fn get)
 {
     const char *best = NULL;
-    int best_d = 3;
+    int best_ci = 3, best_cs = 3;
     for (int i = 0; i < n; i++) {
         const char *cand = get(items, i);
         if (cand == NULL)
             continue;
-        int d = nm__edit_distance(name, cand, 2);
-        if (d < best_d) {
-            best_d = d;
+        int cs = edit_distance(name, cand, 2, 0);
+        if (cs > 2)
+            continue;
+        int ci = edit_distance(name, cand, 2, 1);
+        if (ci < best_ci || (ci == best_ci && cs < best_cs)) {
+            best_ci = ci;
+            best_cs = cs;
             best = cand;
         }
     }

@@ -15,27 +15,26 @@
 static const int base_order[NM_NDIM] = {1, 0, 2, 3, 4, 5, 6};
 static const char *const base_symbol[NM_NDIM] = {"m", "kg", "s", "A", "K", "mol", "cd"};
 
-/* Common dimensions, for "40 m is a length, tau needs s (time)". */
+/* Common dimensions, for "40 m is m (length), tau needs s (time)". */
 static const struct {
     double dim[NM_NDIM];     /* m, kg, s, A, K, mol, cd */
     const char *noun;
-    const char *with_article;
 } dim_names[] = {
-    {{0, 0, 0, 0, 0, 0, 0}, "dimensionless", "dimensionless"},
-    {{1, 0, 0, 0, 0, 0, 0}, "length", "a length"},
-    {{0, 1, 0, 0, 0, 0, 0}, "mass", "a mass"},
-    {{0, 0, 1, 0, 0, 0, 0}, "time", "a time"},
-    {{0, 0, 0, 1, 0, 0, 0}, "current", "a current"},
-    {{0, 0, 0, 0, 1, 0, 0}, "temperature", "a temperature"},
-    {{0, 0, -1, 0, 0, 0, 0}, "frequency", "a frequency"},
-    {{1, 0, -1, 0, 0, 0, 0}, "velocity", "a velocity"},
-    {{1, 0, -2, 0, 0, 0, 0}, "acceleration", "an acceleration"},
-    {{1, 1, -2, 0, 0, 0, 0}, "force", "a force"},
-    {{2, 1, -2, 0, 0, 0, 0}, "torque or energy", "a torque or energy"},
-    {{2, 1, -3, 0, 0, 0, 0}, "power", "a power"},
-    {{-1, 1, -2, 0, 0, 0, 0}, "pressure", "a pressure"},
-    {{0, 0, 1, 1, 0, 0, 0}, "charge", "a charge"},
-    {{2, 1, -3, -1, 0, 0, 0}, "voltage", "a voltage"},
+    {{0, 0, 0, 0, 0, 0, 0}, "dimensionless"},
+    {{1, 0, 0, 0, 0, 0, 0}, "length"},
+    {{0, 1, 0, 0, 0, 0, 0}, "mass"},
+    {{0, 0, 1, 0, 0, 0, 0}, "time"},
+    {{0, 0, 0, 1, 0, 0, 0}, "current"},
+    {{0, 0, 0, 0, 1, 0, 0}, "temperature"},
+    {{0, 0, -1, 0, 0, 0, 0}, "frequency"},
+    {{1, 0, -1, 0, 0, 0, 0}, "velocity"},
+    {{1, 0, -2, 0, 0, 0, 0}, "acceleration"},
+    {{1, 1, -2, 0, 0, 0, 0}, "force"},
+    {{2, 1, -2, 0, 0, 0, 0}, "torque or energy"},
+    {{2, 1, -3, 0, 0, 0, 0}, "power"},
+    {{-1, 1, -2, 0, 0, 0, 0}, "pressure"},
+    {{0, 0, 1, 1, 0, 0, 0}, "charge"},
+    {{2, 1, -3, -1, 0, 0, 0}, "voltage"},
 };
 
 int nm__same_dim(const double a[NM_NDIM], const double b[NM_NDIM])
@@ -51,14 +50,6 @@ const char *nm__dim_name(const double dim[NM_NDIM])
     for (size_t i = 0; i < sizeof dim_names / sizeof dim_names[0]; i++)
         if (nm__same_dim(dim, dim_names[i].dim))
             return dim_names[i].noun;
-    return NULL;
-}
-
-static const char *dim_name_with_article(const double dim[NM_NDIM])
-{
-    for (size_t i = 0; i < sizeof dim_names / sizeof dim_names[0]; i++)
-        if (nm__same_dim(dim, dim_names[i].dim))
-            return dim_names[i].with_article;
     return NULL;
 }
 
@@ -103,24 +94,26 @@ void nm__dim_mismatch(char *buf, size_t len, const char *quantity,
                       const double have[NM_NDIM], const char *who,
                       const char *need_unit, const double need[NM_NDIM])
 {
-    char have_unit[128], need_si[128];
-    const char *have_name = dim_name_with_article(have);
-    const char *need_name = nm__dim_name(need);
+    static const double none[NM_NDIM] = {0};
+    char have_unit[128], need_si[128], have_part[256], need_part[256];
+    const char *have_name = nm__dim_name(have), *need_name = nm__dim_name(need);
     nm__dim_unit(have, have_unit, sizeof have_unit);
     if (need_unit == NULL || need_unit[0] == '\0') {
         nm__dim_unit(need, need_si, sizeof need_si);
         need_unit = need_si;
     }
-    char have_part[256], need_part[256];
-    if (have_name)
-        nm__format(have_part, sizeof have_part, "is %s", have_name);
+    /* "m (length)": the SI unit, and the dimension's name where it has one */
+    if (nm__same_dim(have, none))
+        nm__format(have_part, sizeof have_part, "dimensionless");
+    else if (have_name)
+        nm__format(have_part, sizeof have_part, "%s (%s)", have_unit, have_name);
     else
-        nm__format(have_part, sizeof have_part, "is in %s", have_unit);
+        nm__format(have_part, sizeof have_part, "%s", have_unit);
     if (need_name)
         nm__format(need_part, sizeof need_part, "%s (%s)", need_unit, need_name);
     else
         nm__format(need_part, sizeof need_part, "%s", need_unit);
-    nm__format(buf, len, "%s %s, %s needs %s", quantity, have_part, who, need_part);
+    nm__format(buf, len, "%s is %s, %s needs %s", quantity, have_part, who, need_part);
 }
 
 /* ------------------------------------------------------------ parsing */
@@ -218,11 +211,13 @@ nm_status nm__parse_quantity(const nm_model *model, const char *text, double *si
     double scale = 1.0;
     if (*p != '\0') {
         int sign = +1;
+        char op = 0; /* the operator before the current factor */
         *has_unit = 1;
         /* A leading "1/" as in "1/s"; p == end means no space after the number. */
         if (p[0] == '1' && *skip_space(p + 1) == '/' && p != end) {
             p = skip_space(skip_space(p + 1) + 1);
             sign = -1;
+            op = '/';
         } else if (p == end && !is_unit_char(*p)) {
             nm__format(err, errlen, "expected a unit after the number in '%s'", text);
             return NM_ERR_UNIT;
@@ -232,8 +227,8 @@ nm_status nm__parse_quantity(const nm_model *model, const char *text, double *si
             while (is_unit_char(*p))
                 p++;
             size_t n = (size_t)(p - tok);
-            if (n == 0) {
-                nm__format(err, errlen, "expected a unit symbol at '%s' in '%s'", tok, text);
+            if (n == 0) { /* only after an operator: the first factor starts with a unit char */
+                nm__format(err, errlen, "expected a unit after '%c' in '%s'", op ? op : '*', text);
                 return NM_ERR_UNIT;
             }
             double f;
@@ -271,6 +266,7 @@ nm_status nm__parse_quantity(const nm_model *model, const char *text, double *si
                 nm__format(err, errlen, "expected '*' or '/' before '%s' in '%s'", p, text);
                 return NM_ERR_UNIT;
             }
+            op = *p;
             p = skip_space(p + 1);
         }
     }

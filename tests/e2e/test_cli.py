@@ -45,7 +45,7 @@ def test_solver_failure_flushes_rows_and_names_the_state(nmc_build):
     """x' = x^2/s from 1 blows up at t = 1 s."""
     exe = nmc_build(HERE / "models" / "blowup.nm")
     from conftest import run_sim
-    r = run_sim(exe)
+    r = run_sim(exe, "--rtol", "1e-8", "--atol", "1e-12")
     assert r.code != 0
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1, r.stderr

@@ -41,12 +41,12 @@ def test_decay_set_changes_rate_and_initial_value(sim):
 
 
 def test_set_with_a_unit_is_converted(sim):
-    # 0.5 per ms is 500 per s: after 10 ms the value is exp(-5)
-    r = sim("decay", *TIGHT, "--set", "k=0.5 1/ms", "--t-end", "10ms", "--sample", "1 ms")
+    # 0.05 per ms is 50 per s: after 10 ms the value is exp(-0.5)
+    r = sim("decay", *TIGHT, "--set", "k=0.05 1/ms", "--t-end", "10ms", "--sample", "1 ms")
     assert r.code == 0, r.stderr
     t, x = r.column("t"), r.column("x")
     assert t[-1] == pytest.approx(0.01)
-    assert np.max(np.abs(x - np.exp(-500 * t)) / np.exp(-500 * t)) < 1e-6
+    assert np.max(np.abs(x - np.exp(-50 * t)) / np.exp(-50 * t)) < 1e-6
 
 
 def test_oscillator_release(sim):

@@ -104,6 +104,7 @@ static void step_breakpoints(void **state)
         assert_near(z, 3.0 * fmin(fmax(t - 0.2, 0.0), 0.1), 1e-8);
         /* right-continuous inputs: the sample at a jump shows the new value */
         assert_near(u, t >= 0.5 ? 1.0 : 0.0, 0.0);
+        assert_near(w, t >= 0.2 && t < 0.29 ? 3.0 : 0.0, 0.0);
         if (t == 0.5) {
             saw_break = 1;
             assert_near(u, 1.0, 0.0);
@@ -152,15 +153,45 @@ static void blowup_reports_failure(void **state)
     const char *err = nm_sim_error(sim);
     print_message("blow-up: %s\n", err);
     assert_non_null(strstr(err, "solver failed at t = "));
-    assert_non_null(strstr(err, "states dominating the local error: x (blowup.nm:3) "));
+    /* x first; the label depends on whether CVODE had a local error estimate */
+    const char *x = strstr(err, ": x (blowup.nm:3) ");
+    assert_non_null(x);
+    assert_true(strstr(err, "states dominating the local error: x (blowup.nm:3) ") == x - 33
+                || strstr(err, "states changing fastest: x (blowup.nm:3) ") == x - 23);
+    assert_null(strstr(err, "y (blowup.nm:4) 0%"));
     assert_null(strchr(err, '\n'));
     assert_int_equal(out.ended, 1);
     assert_true(out.n_row >= 90);
     double t_last = mem_at(&out, out.n_row - 1, 0);
     assert_true(t_last >= 0.9 && t_last < 1.0);
-    assert_near(mem_at(&out, 90, 1), 1.0 / (1.0 - 0.9), 1e-4);
+    /* global error grows like 1/(1-t)^2 on a blow-up: a loose check */
+    assert_near(mem_at(&out, 90, 1), 1.0 / (1.0 - 0.9), 1e-2);
     double t_fail = strtod(strstr(err, "t = ") + 4, NULL);
     assert_true(t_fail > t_last && t_fail < 1.0 + 1e-3);
+    mem_free(&out);
+    nm_sim_destroy(sim);
+}
+
+/* Tighter tolerances carry the blow-up closer to t = 1; the reported time is
+ * cut, not rounded, so it never claims to have reached 1. */
+static void blowup_time_is_truncated(void **state)
+{
+    (void)state;
+    nm_sim *sim = nm_sim_create(&nm_test_blowup);
+    nm_sim_set_t_end(sim, 2.0);
+    nm_sim_set_sample(sim, 0.01);
+    nm_sim_set_tolerances(sim, 1e-10, 1e-14);
+    mem_sink out;
+    nm_sink sink = mem_sink_of(&out);
+    assert_int_equal(nm_sim_run(sim, &sink), NM_ERR_SOLVER);
+    const char *err = nm_sim_error(sim);
+    if (strncmp(err, "solver failed at t = 0.99", 25) != 0)
+        fail_msg("%s", err);
+    /* and the rows are accurate at this tolerance: x = 1/(1 - t) */
+    for (int r = 0; r < out.n_row; r++) {
+        double t = mem_at(&out, r, 0);
+        assert_near(mem_at(&out, r, 1) * (1.0 - t), 1.0, 1e-5);
+    }
     mem_free(&out);
     nm_sim_destroy(sim);
 }
@@ -216,6 +247,7 @@ int main(void)
         cmocka_unit_test(step_breakpoints),
         cmocka_unit_test(step_break_between_samples),
         cmocka_unit_test(blowup_reports_failure),
+        cmocka_unit_test(blowup_time_is_truncated),
         cmocka_unit_test(stateless_model),
         cmocka_unit_test(pendulum_experiment_runs),
         cmocka_unit_test(destroy_null),

@@ -73,11 +73,11 @@ static const bad_case bad[] = {
     {"0x10", NM_ERR_USAGE, "expected a number in '0x10'"},
     {"1e999", NM_ERR_USAGE, "expected a finite number in '1e999'"},
     {"2/s", NM_ERR_UNIT, "expected a unit after the number in '2/s'"},
-    {"5 m/", NM_ERR_UNIT, "expected a unit symbol at '' in '5 m/'"},
+    {"5 m/", NM_ERR_UNIT, "expected a unit after '/' in '5 m/'"},
     {"5 m^", NM_ERR_UNIT, "expected an integer exponent after '^' in '5 m^'"},
     {"5 m^1.5", NM_ERR_UNIT, "expected an integer exponent after '^' in '5 m^1.5'"},
     {"5 m s", NM_ERR_UNIT, "expected '*' or '/' before 's' in '5 m s'"},
-    {"5 m**s", NM_ERR_UNIT, "expected a unit symbol at '*s' in '5 m**s'"},
+    {"5 m**s", NM_ERR_UNIT, "expected a unit after '*' in '5 m**s'"},
 };
 
 static void rejects_malformed_quantities(void **state)

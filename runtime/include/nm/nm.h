@@ -174,15 +174,28 @@ typedef struct nm_sim nm_sim;
 /** A consumer of recorded rows (CSV file, later LCM). */
 typedef struct nm_sink {
     void *ctx;
-    /** Called once before the first row with the recorded names and SI units (t first). */
+    /**
+     * Called once before the first row with the recorded names and SI units
+     * (t first). n counts the recorded signals without t, so names and units
+     * hold n + 1 entries: names[0] = "t", units[0] = "s".
+     */
     nm_status (*begin)(void *ctx, int n, const char *const *names, const char *const *units);
     /** One row: t and n values. */
     nm_status (*row)(void *ctx, double t, const double *values);
-    /** Always called once after begin, also when the run failed: flush here. */
+    /**
+     * Always called once after begin, also when the run failed: flush here.
+     * nm_sim_run calls it exactly once per run whenever sink is not NULL,
+     * even if the run failed before begin, so a sink may free itself here.
+     */
     nm_status (*end)(void *ctx);
 } nm_sink;
 
-/** A sink writing CSV (header row, "# units: ..." row, %.17g values) to f; f stays the caller's. */
+/**
+ * A sink writing CSV (header row, "# units: ..." row, %.17g values) to f;
+ * f stays the caller's (flushed by end, never closed). The sink owns a small
+ * context that its end() frees: use it for one nm_sim_run (or call end
+ * yourself if it is never run).
+ */
 nm_sink nm_csv_sink(FILE *f);
 
 /** A simulation of model; NULL only when out of memory. Params start at their defaults. */
@@ -192,7 +205,12 @@ void nm_sim_destroy(nm_sim *sim);
 /** The last failure's one-line reason ("" if none); owned by sim. */
 const char *nm_sim_error(const nm_sim *sim);
 
-/** Select an experiment or variant by name (applies its settings and recording). */
+/**
+ * Select an experiment or variant by name (applies its settings, duration,
+ * sample and recording; values from nm_sim_set and calls to
+ * nm_sim_set_t_end/_sample/nm_sim_record made before or after still win).
+ * NULL selects no experiment (input defaults, t_end 1 s).
+ */
 nm_status nm_sim_select(nm_sim *sim, const char *name);
 /** Set a param by name to an SI value; bounds are checked. Dependent defaults follow. */
 nm_status nm_sim_set(nm_sim *sim, const char *name, double value);

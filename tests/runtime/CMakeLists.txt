@@ -1,0 +1,36 @@
+# cmocka tests of libnmrt, labelled `runtime` (ctest -L runtime).
+find_package(cmocka CONFIG REQUIRED)
+if(NOT TARGET nm_cmocka)
+  add_library(nm_cmocka INTERFACE)
+  target_include_directories(nm_cmocka INTERFACE ${CMOCKA_INCLUDE_DIR})
+  target_link_libraries(nm_cmocka INTERFACE ${CMOCKA_LIBRARIES})
+endif()
+
+# The hand-written model descriptors the tests share.
+add_library(nm_test_models STATIC test_models.c)
+target_link_libraries(nm_test_models PUBLIC nm::rt)
+target_compile_options(nm_test_models PRIVATE -Wall -Wextra -Werror)
+
+# nm_add_runtime_test(NAME SOURCE [WILL_FAIL])
+#   One cmocka executable NAME from SOURCE, linked with libnmrt and the test
+#   models, registered with ctest under label `runtime`. WILL_FAIL marks a
+#   failing twin: the test passes only if the executable fails.
+function(nm_add_runtime_test name source)
+  cmake_parse_arguments(ARG "WILL_FAIL" "" "" ${ARGN})
+  add_executable(${name} ${source})
+  target_link_libraries(${name} PRIVATE nm_test_models nm::rt nm_cmocka)
+  target_compile_options(${name} PRIVATE -Wall -Wextra -Werror)
+  add_test(NAME runtime.${name} COMMAND ${name})
+  set_tests_properties(runtime.${name} PROPERTIES LABELS runtime TIMEOUT 120)
+  if(ARG_WILL_FAIL)
+    set_tests_properties(runtime.${name} PROPERTIES WILL_FAIL TRUE)
+  endif()
+endfunction()
+
+nm_add_runtime_test(test_solver test_solver.c)
+nm_add_runtime_test(test_units test_units.c)
+nm_add_runtime_test(test_params test_params.c)
+nm_add_runtime_test(test_stimuli test_stimuli.c)
+nm_add_runtime_test(test_csv test_csv.c)
+nm_add_runtime_test(test_cli test_cli.c)
+nm_add_runtime_test(test_harness_fails test_harness_fails.c WILL_FAIL)
