@@ -8,6 +8,7 @@ add_library(nmrt STATIC
   src/stimuli.c
   src/sim.c
   src/solver.c
+  src/delay.c
   src/csv.c
   src/cli.c
 )

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from . import __version__
 from .diagnostics import NmErrors, render
+from .evaluate import NotConstantError, evaluate
 from .pipeline import compile_to_c, front_end
 
 EXIT_MODEL_ERROR = 1
@@ -87,47 +88,49 @@ def cmd_check(args) -> int:
         _report(e, args.file, text)
         return EXIT_MODEL_ERROR
     print(f"{args.file}: ok: model {ir.name}, {len(ir.states)} states, {len(ir.params)} params, "
-          f"{len(ir.inputs)} inputs, {len(ir.lets)} lets, {len(ir.experiments)} experiments")
+          f"{len(ir.inputs)} inputs, {len(ir.lets)} lets, {len(ir.delays)} delays, "
+          f"{len(ir.experiments)} experiments")
+    if args.delays:
+        print(delay_audit(ir))
     return 0
 
 
-def cmd_compile(args) -> int:
-    ir, c = _compile(args.file)
-    out = Path(args.output)
-    if out.suffix == ".c":
-        target = out
-        target.parent.mkdir(parents=True, exist_ok=True)
-    else:
-        out.mkdir(parents=True, exist_ok=True)
-        target = out / f"{ir.name}.c"
-    target.write_text(c)
-    print(target)
-    return 0
-
-
-def cmd_build(args) -> int:
-    ir, c = _compile(args.file)
-    exe = Path(args.output) if args.output else Path(ir.name)
-    with tempfile.TemporaryDirectory() as tmp:
-        c_file = Path(tmp) / f"{ir.name}.c"
-        c_file.write_text(c)
-        build_executable(c_file, exe)
-    print(exe)
-    return 0
-
-
-def cmd_run(args) -> int:
-    ir, c = _compile(args.file)
-    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "nm"
-    key = hashlib.sha256((c + " ".join(runtime_link_flags())).encode()).hexdigest()[:16]
-    exe = cache / f"{ir.name}-{key}"
-    if not exe.exists():
-        cache.mkdir(parents=True, exist_ok=True)
-        c_file = cache / f"{ir.name}-{key}.c"
-        c_file.write_text(c)
-        build_executable(c_file, exe)
-    sys.stdout.flush()
-    return subprocess.run([str(exe)] + args.sim_args).returncode
+def delay_audit(ir) -> str:
+    """How each delay of the model is treated, for `nmc check --delays`."""
+    if not ir.delays:
+        return "no delays"
+    env = {}
+    for q in ir.params:  # defaults, in dependency order
+        try:
+            env[q.name] = evaluate(q.value, env)
+        except (NotConstantError, ArithmeticError, ValueError):
+            pass
+    times = {}
+    for d in ir.delays:
+        try:
+            times[d.index] = evaluate(d.time, env)
+        except (NotConstantError, ArithmeticError, ValueError):
+            pass
+    shortest = min((v for v in times.values() if v > 0), default=None)
+    lines = []
+    for d in ir.delays:
+        t = times.get(d.index)
+        t_default = f"{t * 1e3:g} ms by default" if t is not None else "set at run time"
+        hist = "the declared history" if d.history is not None else \
+            "the delayed quantity's value at t = 0, held"
+        cap = f"; caps the solver's step at {t * 1e3:g} ms" if t is not None and t == shortest else ""
+        lines.append(f"{d.pos}: {d.text}\n"
+                     f"    T = {d.time_text} ({t_default}); before t = T: {hist}{cap}")
+    lines.append(
+        "mode exact (the default): each value is read from CVODE's own interpolating\n"
+        "    polynomial of the accepted step that covers t - T (order <= 5, as accurate as\n"
+        "    the solver), kept for the longest delay's window only; the solver's step is\n"
+        "    capped at the shortest delay, and it stops at the discontinuities the\n"
+        "    history start and delayed stimuli cause (sums of up to 5 delays, stimulus\n"
+        "    corners + T).\n"
+        "mode pade:N (--delays pade:N): each delay is an N-state all-pass Padé filter,\n"
+        "    started at rest at its history value; no step cap; for linear analysis.")
+    return "\n".join(lines)
 
 
 def main(argv=None) -> int:
@@ -137,6 +140,7 @@ def main(argv=None) -> int:
     sub = p.add_subparsers(dest="command", required=True)
     s = sub.add_parser("check", help="check a model and report every error")
     s.add_argument("file")
+    s.add_argument("--delays", action="store_true", help="list every delay and how it is treated")
     s.set_defaults(func=cmd_check)
     s = sub.add_parser("compile", help="write the model's C source")
     s.add_argument("file")

@@ -65,6 +65,7 @@ class Emitter:
         self.by_name = {q.name: q for q in ir.signals}
         self.by_name.update({q.name: q for q in ir.params})
         self.signal_index = {q.name: i for i, q in enumerate(ir.signals)}
+        self.lets = {q.name: q for q in ir.lets}
         self.param_idx = {q.name: i for i, q in enumerate(ir.params)}
 
     # ---- names and tables
@@ -74,7 +75,13 @@ class Emitter:
     def num(self, v: float) -> str:
         return c_number(v)
 
-    def where(self, q: Quantity) -> str:
+    def let_name(self, name: str) -> str:
+        return self.name(self.lets[name])
+
+    def let_value(self, name: str):
+        return self.lets[name].value
+
+    def where(self, q) -> str:
         return c_string(f"{Path(q.pos.file).name}:{q.pos.line}")
 
     def kind(self, q: Quantity) -> str:
@@ -126,6 +133,9 @@ class Emitter:
 
     def _If(self, e):
         return f"({self.expr(e.cond)} ? {self.expr(e.then)} : {self.expr(e.other)})"
+
+    def _DelayRef(self, e):
+        return f"nm_delayed(ev, {e.index}, t, x)"
 
     def _TableRef(self, e):
         return f"nm_table_at(&table{e.index}, t)"

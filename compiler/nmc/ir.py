@@ -46,6 +46,7 @@ class Delay:
     time: ast.Expr        # T: params and consts only
     history: ast.Expr | None  # value for t - T < 0, a function of t; None: x at t = 0
     text: str             # as written, for the audit and runtime messages
+    time_text: str        # T as written
     lets: list = field(default_factory=list)  # names of the lets x needs, in order
 
 
@@ -232,7 +233,8 @@ def _delay(call, text, ir, errors):
         errors.append(NotConstant(time.pos, f"a delay cannot be negative (this is {constant:g} s)"))
     if constant == 0:
         return source
-    d = Delay(len(ir.delays), call.pos, source, time, history, _quote(text, call.pos))
+    d = Delay(len(ir.delays), call.pos, source, time, history, _quote(text, call.pos),
+              _quote(text, time.pos))
     ir.delays.append(d)
     return DelayRef(call.pos, d.index)
 

@@ -15,7 +15,7 @@
 typedef struct nm_cli {
     int list, help;
     const char *experiment, *variant, *out, *record;
-    const char *t_end, *sample, *rtol, *atol;
+    const char *t_end, *sample, *rtol, *atol, *delays;
     int n_set;
     const char **set;          /* argc entries, the --set values in order */
 } nm_cli;
@@ -29,7 +29,7 @@ static const struct {
     {"--list", OPT_FLAG}, {"--help", OPT_FLAG}, {"--experiment", OPT_VALUE},
     {"--variant", OPT_VALUE}, {"--set", OPT_VALUE}, {"--t-end", OPT_VALUE},
     {"--sample", OPT_VALUE}, {"--rtol", OPT_VALUE}, {"--atol", OPT_VALUE},
-    {"--out", OPT_VALUE}, {"--record", OPT_VALUE},
+    {"--out", OPT_VALUE}, {"--record", OPT_VALUE}, {"--delays", OPT_VALUE},
 };
 
 #if defined(__GNUC__)
@@ -72,6 +72,7 @@ static void store(nm_cli *cli, const char *name, const char *value)
     else if (strcmp(name, "--atol") == 0) cli->atol = value;
     else if (strcmp(name, "--out") == 0) cli->out = value;
     else if (strcmp(name, "--record") == 0) cli->record = value;
+    else if (strcmp(name, "--delays") == 0) cli->delays = value;
 }
 
 /* Returns 0, or the exit code after printing the error. */
@@ -131,6 +132,9 @@ static void print_help(const nm_model *m)
           "  --record a,b,...    record these signals (default: the experiment's list,\n"
           "                      else the declared outputs, else every state)\n"
           "  --out FILE          write the CSV to FILE ('-': standard output, the default)\n"
+          "  --delays MODE       exact (default: stored history, solver steps capped at the\n"
+          "                      shortest delay) or pade:N (each delay an N-state Padé\n"
+          "                      filter, N = 1..8)\n"
           "  --help              show this help\n"
           "\n"
           "Times take units (--sample 0.5ms); a bare number is SI (seconds). Options are\n"
@@ -145,6 +149,7 @@ typedef struct list_ctx {
     const nm_model *m;
     const nm_sim *sim;
     const int *idx;            /* row -> index into params/signals/experiments */
+    const double *idx_value;   /* row -> a number to show (delay times) */
 } list_ctx;
 
 typedef void (*cell_fn)(const list_ctx *c, int row, int col, char *buf, size_t len);
@@ -261,6 +266,17 @@ static void experiment_cell(const list_ctx *c, int row, int col, char *buf, size
     }
 }
 
+static void delay_cell(const list_ctx *c, int row, int col, char *buf, size_t len)
+{
+    const nm_delay_info *d = &c->m->delays[row];
+    switch (col) {
+    case 0: nm__format(buf, len, "%s", d->text); break;
+    case 1: nm__format(buf, len, "%.6g s", c->idx_value[row]); break;
+    case 2: nm__format(buf, len, "%s", d->has_history ? "declared" : "x(0)"); break;
+    default: nm__format(buf, len, "%s", dash(d->where)); break;
+    }
+}
+
 static int print_list(const nm_model *m, const nm_sim *sim)
 {
     int *idx = malloc((m->n_signal > 0 ? (size_t)m->n_signal : 1) * sizeof *idx);
@@ -268,7 +284,7 @@ static int print_list(const nm_model *m, const nm_sim *sim)
         fputs("error: out of memory\n", stderr);
         return 1;
     }
-    list_ctx c = {m, sim, NULL};
+    list_ctx c = {m, sim, NULL, NULL};
     printf("model %s%s%s\n", m->name, m->title && m->title[0] ? ": " : "", m->title ? m->title : "");
     if (m->source && m->source[0])
         printf("source %s\n", m->source);
@@ -295,6 +311,17 @@ static int print_list(const nm_model *m, const nm_sim *sim)
     print_table("experiments", exp_head, 5, m->n_experiment, experiment_cell, &c);
     if (m->n_experiment > 0)
         printf("  (* the one these flags run)\n");
+
+    if (m->n_delay > 0) {
+        double *T = malloc((size_t)m->n_delay * sizeof *T);
+        if (T != NULL) {
+            m->delay_times(sim->p, T);
+            c.idx_value = T;
+            static const char *const delay_head[] = {"delay", "T", "history", "where"};
+            print_table("delays", delay_head, 4, m->n_delay, delay_cell, &c);
+            free(T);
+        }
+    }
     free(idx);
     return ferror(stdout) ? 1 : 0;
 }
@@ -436,6 +463,20 @@ static int configure(nm_sim *sim, const nm_model *m, const nm_cli *cli)
             return usage_error("%s", err);
         if ((st = nm_sim_set_tolerances(sim, rtol, atol)))
             return usage_error("%s", nm_sim_error(sim));
+    }
+    if (cli->delays) {
+        char *end = NULL;
+        if (strcmp(cli->delays, "exact") == 0)
+            st = nm_sim_set_delays(sim, NM_DELAY_EXACT, 0);
+        else if (strncmp(cli->delays, "pade:", 5) == 0) {
+            long n = strtol(cli->delays + 5, &end, 10);
+            if (end == cli->delays + 5 || *end != '\0')
+                return usage_error("--delays: expected exact or pade:N, got '%s'", cli->delays);
+            st = nm_sim_set_delays(sim, NM_DELAY_PADE, n < 0 || n > 99 ? 0 : (int)n);
+        } else
+            return usage_error("--delays: expected exact or pade:N, got '%s'", cli->delays);
+        if (st)
+            return usage_error("--delays: %s", nm_sim_error(sim));
     }
     if (cli->record && (st = nm_sim_record(sim, cli->record))) {
         if (st == NM_ERR_NAME) /* "unknown signal 'x'" says it all */

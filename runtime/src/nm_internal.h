@@ -22,6 +22,8 @@ struct nm_sim {
     double t_end_user;          /* NaN unless nm_sim_set_t_end was called */
     double sample_user;         /* NaN unless nm_sim_set_sample was called */
     double rtol, atol;
+    nm_delay_mode delay_mode;
+    int pade_order;             /* 1..8 in Padé mode */
     int n_record;
     int *record;                /* signal indices */
     int record_user;            /* nm_sim_record replaced the experiment's list */
@@ -86,5 +88,39 @@ double nm__sample(const nm_sim *sim);
 
 /* The recorded signal indices (malloc'd into *out, caller frees); -1 when out of memory. */
 int nm__record_list(const nm_sim *sim, int **out);
+
+/* ------------------------------------------------------------ delay.c */
+
+typedef struct nm_delay_line nm_delay_line;
+
+/* The delay line of one run (NULL in *out when the model has no delays):
+ * delay times from sim's params (negative or non-finite: NM_ERR_USAGE). */
+nm_status nm__delays_create(nm_sim *sim, nm_delay_mode mode, int pade_order, double t_end,
+                            nm_delay_line **out);
+void nm__delays_free(nm_delay_line *L);
+/* Extra solver states (Padé filters), 0 in exact mode. */
+int nm__delays_n_aug(const nm_delay_line *L);
+/* The solver's step cap: the shortest positive delay (exact mode), else HUGE_VAL. */
+double nm__delays_max_step(const nm_delay_line *L);
+/* Why a delayed lookup failed, NULL if none did. */
+const char *nm__delays_error(const nm_delay_line *L);
+/* Start a run: the history holds x0 at t = 0; in Padé mode z0 (the
+ * augmented states) is set to each filter's rest state. */
+void nm__delays_start(nm_delay_line *L, const nm_eval *ev, const double *x0, double *z0);
+/* Storage for an accepted step's polynomial ending at t, order q: the caller
+ * writes d^k x/dt^k (t) / k! for k = 0..q at stride n_state. Steps older than
+ * t_oldest_needed minus the longest delay are dropped. NULL: out of memory. */
+double *nm__delays_new_step(nm_delay_line *L, double t, int q, double t_oldest_needed);
+/* Steps held now (the ring buffer's fill). */
+int nm__delays_count(const nm_delay_line *L);
+/* Before each evaluation at a new (t, y): y is the full solver state. */
+void nm__delays_bind(nm_delay_line *L, const double *y);
+/* Padé filter derivatives dz (after the model's own rhs at the same t, y). */
+void nm__delays_pade_rhs(nm_delay_line *L, const nm_eval *ev, double t, const double *y,
+                         double *dz);
+/* The next breakpoint after t: the model's stimuli and, in exact mode, sums
+ * of delays and stimulus corners shifted by them. */
+double nm__delays_next_break(const nm_delay_line *L, const nm_model *m, const nm_eval *ev,
+                             double t);
 
 #endif /* NM_INTERNAL_H */

@@ -321,6 +321,19 @@ nm_status nm_sim_set_tolerances(nm_sim *sim, double rtol, double atol)
     return NM_OK;
 }
 
+nm_status nm_sim_set_delays(nm_sim *sim, nm_delay_mode mode, int pade_order)
+{
+    if (sim == NULL)
+        return NM_ERR_USAGE;
+    if (mode == NM_DELAY_PADE && (pade_order < 1 || pade_order > 8))
+        return nm__fail(sim, NM_ERR_USAGE, "the Padé order must be 1 to 8, got %d", pade_order);
+    if (mode != NM_DELAY_PADE && mode != NM_DELAY_EXACT)
+        return nm__fail(sim, NM_ERR_USAGE, "unknown delay mode %d", (int)mode);
+    sim->delay_mode = mode;
+    sim->pade_order = mode == NM_DELAY_PADE ? pade_order : 0;
+    return NM_OK;
+}
+
 double nm__t_end(const nm_sim *sim)
 {
     if (!isnan(sim->t_end_user))

@@ -28,9 +28,13 @@ typedef struct nm_run {
     const nm_model *model;
     nm_eval ev;
     double t_fail_hint;        /* last time we asked CVODE for, if it cannot tell */
+    nm_delay_line *delays;     /* NULL when the model has no delays */
+    int n_solve;               /* model states + Padé filter states */
+    int record_steps;          /* exact delays: step one at a time, keep each polynomial */
+    double t_step_prev;        /* end of the step before the last (oldest lookup time) */
     /* SUNDIALS objects, created in this order and freed in reverse. */
     SUNContext ctx;
-    N_Vector y, ele, ewt;
+    N_Vector y, ele, ewt, dky;
     SUNMatrix A;
     SUNLinearSolver LS;
     void *cvode;
@@ -242,10 +246,13 @@ static int rhs_wrapper(sunrealtype t, N_Vector y, N_Vector ydot, void *data)
     nm_run *r = data;
     const double *x = N_VGetArrayPointer(y);
     double *dx = N_VGetArrayPointer(ydot);
+    nm__delays_bind(r->delays, x);
     int rc = r->model->rhs(&r->ev, t, x, dx);
     if (rc != 0)
         return rc;
-    for (int i = 0; i < r->model->n_state; i++)
+    if (r->n_solve > r->model->n_state)
+        nm__delays_pade_rhs(r->delays, &r->ev, t, x, dx + r->model->n_state);
+    for (int i = 0; i < r->n_solve; i++)
         if (!isfinite(dx[i]))
             return 1;
     return 0;
@@ -254,7 +261,7 @@ static int rhs_wrapper(sunrealtype t, N_Vector y, N_Vector ydot, void *data)
 static nm_status solver_create(nm_run *r, double rtol, double atol)
 {
     const nm_model *m = r->model;
-    sunindextype n = m->n_state;
+    sunindextype n = r->n_solve;
     nm_status st;
 
     if ((st = sun_check(r, SUNContext_Create(NULL, &r->ctx), "SUNContext_Create")))
@@ -267,6 +274,9 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
         return st;
     r->ewt = N_VClone(r->y);
     if ((st = sun_check(r, r->ewt ? 0 : NM_SUN_NULL, "N_VClone")))
+        return st;
+    r->dky = N_VClone(r->y);
+    if ((st = sun_check(r, r->dky ? 0 : NM_SUN_NULL, "N_VClone")))
         return st;
     r->A = SUNDenseMatrix(n, n, r->ctx);
     if ((st = sun_check(r, r->A ? 0 : NM_SUN_NULL, "SUNDenseMatrix")))
@@ -289,6 +299,7 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
                             m->signals[i].name, m->signals[i].where ? " (" : "",
                             m->signals[i].where ? m->signals[i].where : "",
                             m->signals[i].where ? ")" : "", x0[i]);
+    nm__delays_start(r->delays, &r->ev, x0, x0 + m->n_state);
 
     if ((st = sun_check(r, CVodeInit(r->cvode, rhs_wrapper, 0.0, r->y), "CVodeInit")))
         return st;
@@ -299,6 +310,11 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
     if ((st = sun_check(r, CVodeSetLinearSolver(r->cvode, r->LS, r->A), "CVodeSetLinearSolver")))
         return st;
     if ((st = sun_check(r, CVodeSetMaxNumSteps(r->cvode, NM_MAX_STEPS), "CVodeSetMaxNumSteps")))
+        return st;
+    /* Exact delays: a step no longer than the shortest delay keeps t - T in
+     * accepted history. */
+    double h_max = nm__delays_max_step(r->delays);
+    if (isfinite(h_max) && (st = sun_check(r, CVodeSetMaxStep(r->cvode, h_max), "CVodeSetMaxStep")))
         return st;
     return NM_OK;
 }
@@ -311,6 +327,8 @@ static void run_free(nm_run *r)
         SUNLinSolFree(r->LS);
     if (r->A != NULL)
         SUNMatDestroy(r->A);
+    if (r->dky != NULL)
+        N_VDestroy(r->dky);
     if (r->ewt != NULL)
         N_VDestroy(r->ewt);
     if (r->ele != NULL)
@@ -324,6 +342,7 @@ static void run_free(nm_run *r)
     free(r->units);
     free(r->names);
     free(r->record);
+    nm__delays_free(r->delays);
 }
 
 static nm_status run_alloc(nm_run *r)
@@ -352,25 +371,76 @@ static nm_status run_alloc(nm_run *r)
 /* The next breakpoint after t, checked: a model must move forward. */
 static nm_status next_break(nm_run *r, double t, double *b)
 {
-    *b = r->model->next_break ? r->model->next_break(&r->ev, t) : HUGE_VAL;
+    *b = nm__delays_next_break(r->delays, r->model, &r->ev, t);
     if (isnan(*b) || *b <= t)
         return nm__fail(r->sim, NM_ERR_SOLVER,
                         "model error: next_break(t = %.17g) returned %.17g, not a later time", t, *b);
     return NM_OK;
 }
 
-/* Integrate to tout (CV_NORMAL: CVODE steps past it and interpolates). */
+/* Keep the polynomial of the step CVODE just accepted (exact delays). */
+static nm_status record_step(nm_run *r, double t)
+{
+    int q = 0;
+    nm_status st;
+    if ((st = sun_check(r, CVodeGetLastOrder(r->cvode, &q), "CVodeGetLastOrder")))
+        return st;
+    double *c = nm__delays_new_step(r->delays, t, q, r->t_step_prev);
+    if (c == NULL)
+        return nm__fail(r->sim, NM_ERR_MEMORY, "out of memory for the delay history");
+    int n = r->model->n_state;
+    const double *d = N_VGetArrayPointer(r->dky);
+    double fact = 1.0;
+    for (int k = 0; k <= q && k <= 5; k++) {
+        if (k > 0)
+            fact *= k;
+        if ((st = sun_check(r, CVodeGetDky(r->cvode, t, k, r->dky), "CVodeGetDky")))
+            return st;
+        for (int i = 0; i < n; i++)
+            c[(size_t)k * (size_t)n + (size_t)i] = d[i] / fact;
+    }
+    r->t_step_prev = t;
+    return NM_OK;
+}
+
+/* The solver failed: a delay lookup's own reason beats CVODE's. */
+static nm_status solver_status(nm_run *r, nm_status st)
+{
+    const char *why = nm__delays_error(r->delays);
+    if (st != NM_OK && why != NULL)
+        return nm__fail(r->sim, st, "%s", why);
+    return st;
+}
+
+/*
+ * Integrate to tout. Without exact delays CV_NORMAL: CVODE steps past tout
+ * and interpolates. With them one step at a time, each step's polynomial
+ * kept for the delays, then the same interpolation at tout.
+ */
 static nm_status advance(nm_run *r, double tout)
 {
     double tret;
     r->t_fail_hint = tout;
-    return sun_check(r, CVode(r->cvode, tout, r->y, &tret, CV_NORMAL), "CVode");
+    if (!r->record_steps)
+        return solver_status(r, sun_check(r, CVode(r->cvode, tout, r->y, &tret, CV_NORMAL), "CVode"));
+    nm_status st;
+    if ((st = sun_check(r, CVodeGetCurrentTime(r->cvode, &tret), "CVodeGetCurrentTime")))
+        return st;
+    while (tret < tout) {
+        if ((st = solver_status(r, sun_check(r, CVode(r->cvode, tout, r->y, &tret, CV_ONE_STEP),
+                                             "CVode"))))
+            return st;
+        if ((st = record_step(r, tret)))
+            return st;
+    }
+    return sun_check(r, CVodeGetDky(r->cvode, tout, 0, r->y), "CVodeGetDky");
 }
 
 static nm_status emit_row(nm_run *r, const nm_sink *sink, double t_row, double t_eval)
 {
     const nm_model *m = r->model;
     const double *x = r->y ? N_VGetArrayPointer(r->y) : NULL;
+    nm__delays_bind(r->delays, x);
     if (m->signals_at != NULL) {
         m->signals_at(&r->ev, t_eval, x, r->signals);
     } else {
@@ -398,7 +468,7 @@ static nm_status emit_row(nm_run *r, const nm_sink *sink, double t_row, double t
  */
 static nm_status integrate(nm_run *r, const nm_sink *sink, double t_end, double sample)
 {
-    int has_solver = r->model->n_state > 0;
+    int has_solver = r->n_solve > 0;
     double t_cur = 0.0, b;
     int fresh = 1; /* no step taken since the last (re)start at t_cur */
     nm_status st;
@@ -473,6 +543,11 @@ nm_status nm_sim_run(nm_sim *sim, const nm_sink *sink)
     if (m->n_state > 0 && (m->rhs == NULL || m->initial == NULL))
         st = nm__fail(sim, NM_ERR_USAGE, "model %s has no rhs or initial function",
                       m->name ? m->name : "?");
+    if (st == NM_OK)
+        st = nm__delays_create(sim, sim->delay_mode, sim->pade_order, t_end, &r.delays);
+    r.ev.delays = r.delays;
+    r.n_solve = m->n_state + nm__delays_n_aug(r.delays);
+    r.record_steps = r.delays != NULL && sim->delay_mode == NM_DELAY_EXACT;
     if (st == NM_OK)
         st = run_alloc(&r);
     if (st == NM_OK && sink != NULL && sink->begin != NULL) {

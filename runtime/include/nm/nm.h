@@ -112,7 +112,15 @@ typedef struct nm_eval {
     const double *p;         /* n_param values, SI */
     int experiment;          /* index into nm_model.experiments, -1: input defaults */
     double t_seg;            /* start of the current segment between breakpoints */
+    struct nm_delay_line *delays; /* the runtime's delay state (nm_delayed); NULL: none */
 } nm_eval;
+
+/** One delay(x, T) of the model, for messages and the delay audit. */
+typedef struct nm_delay_info {
+    const char *text;        /* as written, e.g. "delay(theta, tau)" */
+    const char *where;       /* "file.nm:LINE" */
+    int has_history;         /* 1: delay_history gives x before t = 0; 0: x(0) */
+} nm_delay_info;
 
 /** The model, filled in by generated code. Signals: states, inputs, lets, outputs. */
 typedef struct nm_model {
@@ -139,6 +147,17 @@ typedef struct nm_model {
     void (*signals_at)(const nm_eval *ev, double t, const double *x, double *y);
     /** The first discontinuity time of any stimulus strictly after t, or HUGE_VAL. */
     double (*next_break)(const nm_eval *ev, double t);
+
+    /* Delays (n_delay == 0: all NULL). Each delay(x, T) in the equations is
+     * nm_delayed(ev, i, t, x); the runtime keeps x's history or Padé states. */
+    int n_delay;
+    const nm_delay_info *delays;
+    /** T[i] of every delay from the params (s); constant during a run. */
+    void (*delay_times)(const double *p, double *T);
+    /** The delayed quantity x of delay i, evaluated at (t, x). */
+    double (*delay_source)(const nm_eval *ev, int i, double t, const double *x);
+    /** Delay i's history: its value at a time t < 0 (only if has_history). */
+    double (*delay_history)(const nm_eval *ev, int i, double t);
 } nm_model;
 
 /* ----------------------------------------------- stimuli (for generated code) */
@@ -166,6 +185,22 @@ double nm_table_at(const nm_table *table, double t);
 double nm_break_at(double t, double corner, double best);
 double nm_break_noise(double t, double dt, double best);
 double nm_break_table(const nm_table *table, double t, double best);
+
+/* ----------------------------------------------------------------- delays */
+
+/**
+ * The value of delay i's quantity at t - T_i, for generated code. Exact mode:
+ * x's history rebuilt from CVODE's own interpolating polynomials (order <= 5)
+ * of every accepted step; before t = 0 the declared history, else x at 0.
+ * Padé mode: the output of delay i's all-pass filter. T_i = 0 is x itself.
+ */
+double nm_delayed(const nm_eval *ev, int i, double t, const double *x);
+
+/** How delays are integrated. */
+typedef enum nm_delay_mode {
+    NM_DELAY_EXACT = 0,      /* stored history, solver steps capped at the shortest delay */
+    NM_DELAY_PADE = 1        /* each delay an N-state all-pass Padé filter */
+} nm_delay_mode;
 
 /* ------------------------------------------------------------- simulation */
 
@@ -223,6 +258,8 @@ nm_status nm_sim_record(nm_sim *sim, const char *names);
 nm_status nm_sim_set_t_end(nm_sim *sim, double t_end);
 nm_status nm_sim_set_sample(nm_sim *sim, double sample);
 nm_status nm_sim_set_tolerances(nm_sim *sim, double rtol, double atol);
+/** Exact delays (the default) or Padé filters of order 1..8. */
+nm_status nm_sim_set_delays(nm_sim *sim, nm_delay_mode mode, int pade_order);
 
 /**
  * Integrate from 0 to t_end and hand every sample (t = k * sample, exactly,

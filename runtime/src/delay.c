@@ -1,0 +1,454 @@
+/*
+ * Pure time delays: the delay line of one run.
+ *
+ * Exact mode keeps, for every accepted CVODE step, the step's interpolating
+ * polynomial (CVodeGetDky at the step's end, k = 0..q, scaled by 1/k!) in a
+ * ring buffer that holds only the longest delay's window. A delayed value
+ * x(t - T) is that polynomial evaluated at t - T, with the delayed quantity
+ * recomputed from the interpolated past state, so the history is exactly as
+ * accurate as CVODE's own dense output. The solver's step is capped at the
+ * shortest delay, so t - T always falls in an accepted step. Before t = 0
+ * the declared history (or x at 0) is used; the discontinuities the history
+ * start and delayed stimuli introduce (at sums of up to NM_DELAY_ORDER
+ * delays, and at stimulus corners shifted by them) are breakpoints.
+ *
+ * Padé mode replaces delay i by an N-state all-pass filter e^(-sT) ~
+ * P_N(-sT)/P_N(sT), realised in controllable canonical form in scaled time
+ * (sigma = sT, whose coefficients stay within a few decades for N <= 8) and
+ * started at the steady state of the history value.
+ */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "nm_internal.h"
+
+/* Derivative orders whose jumps propagate: BDF runs at order <= 5. */
+#define NM_DELAY_ORDER 5
+/* Bound on the breakpoint table; beyond it fewer orders are propagated. */
+#define NM_DELAY_MAX_BREAKS 20000
+/* Deepest chain of delays evaluated within one another. */
+#define NM_DELAY_DEPTH 64
+/* CVODE's maximum BDF order + 1 coefficients per state. */
+#define NM_DELAY_NCOEF 6
+
+struct nm_delay_line {
+    const nm_model *model;
+    nm_delay_mode mode;
+    int n;                      /* model states */
+    int nd;                     /* delays */
+    double *T;                  /* nd delay times */
+    double t_max, t_min;        /* longest and shortest positive delay */
+    /* History before t = 0 without a declared history: x at 0, computed lazily. */
+    double *hist0;
+    unsigned char *hist0_state; /* 0 not yet, 1 computing, 2 ready */
+    const double *x0;           /* the initial state (owned by the caller) */
+    /* Exact mode: ring buffer of step polynomials. */
+    int cap, head, count;
+    double *t_step;
+    int *q_step;
+    double *coef;               /* cap * NM_DELAY_NCOEF * n */
+    double *scratch;            /* NM_DELAY_DEPTH * n interpolated past states */
+    int depth;
+    /* Breakpoints: sorted sums of delays. */
+    int n_shift;
+    double *shift;
+    /* Padé mode. */
+    int order;
+    double a[8], c[8], d;       /* monic denominator, output row, feedthrough */
+    const double *z;            /* current filter states (nd * order) */
+    double *u;                  /* each delay's current input, cached per evaluation */
+    unsigned long *u_stamp, stamp;
+    char error[256];            /* why a lookup failed (too deep), "" if none */
+};
+
+/* ------------------------------------------------------------- creation */
+
+/* All sums of up to NM_DELAY_ORDER of the distinct positive delays, <= t_end. */
+static int add_shifts(nm_delay_line *L, const double *T, int nt, int start, double sum,
+                      int left, double t_end, int cap)
+{
+    for (int i = start; i < nt; i++) {
+        double s = sum + T[i];
+        if (s > t_end)
+            continue;
+        if (L->n_shift >= cap)
+            return -1;
+        L->shift[L->n_shift++] = s;
+        if (left > 1 && add_shifts(L, T, nt, i, s, left - 1, t_end, cap) < 0)
+            return -1;
+    }
+    return 0;
+}
+
+static int cmp_double(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+static int build_shifts(nm_delay_line *L, double t_end)
+{
+    double *distinct = malloc((size_t)L->nd * sizeof *distinct);
+    L->shift = malloc(NM_DELAY_MAX_BREAKS * sizeof *L->shift);
+    if (distinct == NULL || L->shift == NULL) {
+        free(distinct);
+        return -1;
+    }
+    int nt = 0;
+    for (int i = 0; i < L->nd; i++) {
+        int seen = 0;
+        for (int k = 0; k < nt; k++)
+            seen |= fabs(distinct[k] - L->T[i]) <= 1e-12 * L->T[i];
+        if (L->T[i] > 0.0 && !seen)
+            distinct[nt++] = L->T[i];
+    }
+    for (int order = NM_DELAY_ORDER; order >= 1; order--) {
+        L->n_shift = 0;
+        if (add_shifts(L, distinct, nt, 0, 0.0, order, t_end, NM_DELAY_MAX_BREAKS) == 0)
+            break;
+    }
+    free(distinct);
+    qsort(L->shift, (size_t)L->n_shift, sizeof *L->shift, cmp_double);
+    return 0;
+}
+
+/* Padé (N, N) of e^(-sigma): c_k = (2N-k)! N! / ((2N)! k! (N-k)!). */
+static void pade_coefficients(nm_delay_line *L, int N)
+{
+    double ck[9];
+    ck[0] = 1.0;
+    for (int k = 1; k <= N; k++)
+        ck[k] = ck[k - 1] * (double)(N - k + 1) / ((double)k * (double)(2 * N - k + 1));
+    double lead = ck[N];
+    L->d = (N % 2 == 0) ? 1.0 : -1.0; /* b_N / a_N = (-1)^N */
+    for (int k = 0; k < N; k++) {
+        double a = ck[k] / lead;
+        double b = ((k % 2 == 0) ? 1.0 : -1.0) * ck[k] / lead;
+        L->a[k] = a;
+        L->c[k] = b - a * L->d;
+    }
+    L->order = N;
+}
+
+nm_status nm__delays_create(nm_sim *sim, nm_delay_mode mode, int order, double t_end,
+                            nm_delay_line **out)
+{
+    const nm_model *m = sim->model;
+    *out = NULL;
+    if (m->n_delay <= 0)
+        return NM_OK;
+    nm_delay_line *L = calloc(1, sizeof *L);
+    if (L == NULL)
+        return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    *out = L;
+    L->model = m;
+    L->mode = mode;
+    L->n = m->n_state;
+    L->nd = m->n_delay;
+    size_t nd = (size_t)L->nd, n = (size_t)(L->n > 0 ? L->n : 1);
+    L->T = calloc(nd, sizeof *L->T);
+    L->hist0 = calloc(nd, sizeof *L->hist0);
+    L->hist0_state = calloc(nd, 1);
+    L->u = calloc(nd, sizeof *L->u);
+    L->u_stamp = calloc(nd, sizeof *L->u_stamp);
+    L->scratch = calloc(NM_DELAY_DEPTH * n, sizeof *L->scratch);
+    if (!L->T || !L->hist0 || !L->hist0_state || !L->u || !L->u_stamp || !L->scratch)
+        return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    m->delay_times(sim->p, L->T);
+    L->t_min = HUGE_VAL;
+    for (int i = 0; i < L->nd; i++) {
+        const nm_delay_info *d = &m->delays[i];
+        if (!(L->T[i] >= 0.0) || !isfinite(L->T[i]))
+            return nm__fail(sim, NM_ERR_USAGE, "%s (%s): the delay is %g s; it must be a "
+                            "finite time >= 0", d->text, d->where, L->T[i]);
+        if (L->T[i] > L->t_max)
+            L->t_max = L->T[i];
+        if (L->T[i] > 0.0 && L->T[i] < L->t_min)
+            L->t_min = L->T[i];
+    }
+    if (mode == NM_DELAY_PADE) {
+        pade_coefficients(L, order);
+        return NM_OK;
+    }
+    if (build_shifts(L, t_end) < 0)
+        return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    L->cap = 64;
+    L->t_step = malloc((size_t)L->cap * sizeof *L->t_step);
+    L->q_step = malloc((size_t)L->cap * sizeof *L->q_step);
+    L->coef = malloc((size_t)L->cap * NM_DELAY_NCOEF * n * sizeof *L->coef);
+    if (!L->t_step || !L->q_step || !L->coef)
+        return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    return NM_OK;
+}
+
+void nm__delays_free(nm_delay_line *L)
+{
+    if (L == NULL)
+        return;
+    free(L->coef);
+    free(L->q_step);
+    free(L->t_step);
+    free(L->shift);
+    free(L->scratch);
+    free(L->u_stamp);
+    free(L->u);
+    free(L->hist0_state);
+    free(L->hist0);
+    free(L->T);
+    free(L);
+}
+
+int nm__delays_n_aug(const nm_delay_line *L)
+{
+    return (L != NULL && L->mode == NM_DELAY_PADE) ? L->nd * L->order : 0;
+}
+
+double nm__delays_max_step(const nm_delay_line *L)
+{
+    return (L != NULL && L->mode == NM_DELAY_EXACT) ? L->t_min : HUGE_VAL;
+}
+
+const char *nm__delays_error(const nm_delay_line *L)
+{
+    return (L != NULL && L->error[0] != '\0') ? L->error : NULL;
+}
+
+/* ------------------------------------------------------------ history */
+
+static double step_time(const nm_delay_line *L, int logical)
+{
+    return L->t_step[(L->head + logical) % L->cap];
+}
+
+/* Double the ring, unrolled so that the oldest step is slot 0 again. */
+static int grow(nm_delay_line *L)
+{
+    int cap = 2 * L->cap;
+    size_t stride = NM_DELAY_NCOEF * (size_t)L->n;
+    double *t = malloc((size_t)cap * sizeof *t);
+    int *q = malloc((size_t)cap * sizeof *q);
+    double *c = malloc((size_t)cap * stride * sizeof *c);
+    if (!t || !q || !c) {
+        free(t);
+        free(q);
+        free(c);
+        return -1;
+    }
+    for (int k = 0; k < L->count; k++) {
+        int slot = (L->head + k) % L->cap;
+        t[k] = L->t_step[slot];
+        q[k] = L->q_step[slot];
+        memcpy(c + (size_t)k * stride, L->coef + (size_t)slot * stride, stride * sizeof *c);
+    }
+    free(L->t_step);
+    free(L->q_step);
+    free(L->coef);
+    L->t_step = t;
+    L->q_step = q;
+    L->coef = c;
+    L->cap = cap;
+    L->head = 0;
+    return 0;
+}
+
+double *nm__delays_new_step(nm_delay_line *L, double t, int q, double t_oldest_needed)
+{
+    if (L == NULL || L->mode != NM_DELAY_EXACT)
+        return NULL;
+    /* Steps that end before the oldest time any lookup can reach are done. */
+    double keep_from = t_oldest_needed - L->t_max;
+    while (L->count > 1 && step_time(L, 0) < keep_from && step_time(L, 1) < keep_from) {
+        L->head = (L->head + 1) % L->cap;
+        L->count--;
+    }
+    if (L->count == L->cap && grow(L) < 0)
+        return NULL;
+    int slot = (L->head + L->count) % L->cap;
+    L->t_step[slot] = t;
+    L->q_step[slot] = q < NM_DELAY_NCOEF - 1 ? q : NM_DELAY_NCOEF - 1;
+    L->count++;
+    return L->coef + (size_t)slot * NM_DELAY_NCOEF * (size_t)L->n;
+}
+
+/* x(s) from the step polynomial that covers s (Horner in s - t_j). */
+static void interpolate(const nm_delay_line *L, double s, double *xs)
+{
+    int lo = 0, hi = L->count - 1;
+    while (lo < hi) { /* first step that ends at or after s */
+        int mid = (lo + hi) / 2;
+        if (step_time(L, mid) < s)
+            lo = mid + 1;
+        else
+            hi = mid;
+    }
+    int slot = (L->head + lo) % L->cap;
+    const double *c = L->coef + (size_t)slot * NM_DELAY_NCOEF * (size_t)L->n;
+    double dt = s - L->t_step[slot];
+    int q = L->q_step[slot];
+    for (int k = 0; k < L->n; k++) {
+        double v = c[(size_t)q * (size_t)L->n + (size_t)k];
+        for (int j = q - 1; j >= 0; j--)
+            v = v * dt + c[(size_t)j * (size_t)L->n + (size_t)k];
+        xs[k] = v;
+    }
+}
+
+void nm__delays_start(nm_delay_line *L, const nm_eval *ev, const double *x0, double *z0)
+{
+    if (L == NULL)
+        return;
+    L->x0 = x0;
+    memset(L->hist0_state, 0, (size_t)L->nd);
+    L->error[0] = '\0';
+    L->count = 0;
+    L->head = 0;
+    if (L->mode == NM_DELAY_EXACT) {
+        /* A zero-order "step" at t = 0 holds x0, so a lookup at 0 is exact. */
+        double *c = nm__delays_new_step(L, 0.0, 0, 0.0);
+        if (c != NULL && L->n > 0)
+            memcpy(c, x0, (size_t)L->n * sizeof *c);
+        return;
+    }
+    /* Padé: each filter at rest at the value its quantity has before t = 0.
+     * Inner delays have lower indices (the compiler numbers them first), so
+     * a source that contains one sees that filter already at rest. */
+    L->z = z0;
+    for (int i = 0; i < L->nd; i++) {
+        L->stamp++;
+        double h = L->model->delays[i].has_history ? L->model->delay_history(ev, i, 0.0)
+                                                   : L->model->delay_source(ev, i, 0.0, x0);
+        double *zi = z0 + (size_t)i * (size_t)L->order;
+        memset(zi, 0, (size_t)L->order * sizeof *zi);
+        zi[0] = h / L->a[0];
+    }
+}
+
+/* x at t < 0 for delay i without a declared history: x evaluated at 0. */
+static double history_at_zero(nm_delay_line *L, const nm_eval *ev, int i)
+{
+    if (L->hist0_state[i] == 2)
+        return L->hist0[i];
+    if (L->hist0_state[i] == 1) {
+        nm__format(L->error, sizeof L->error, "%s (%s) depends on its own value at t = 0",
+                   L->model->delays[i].text, L->model->delays[i].where);
+        return NAN;
+    }
+    L->hist0_state[i] = 1;
+    nm_eval ev0 = *ev;
+    ev0.t_seg = 0.0;
+    double v = L->model->delay_source(&ev0, i, 0.0, L->x0);
+    L->hist0[i] = v;
+    L->hist0_state[i] = 2;
+    return v;
+}
+
+/* The source of delay i at (t, x), through the per-evaluation cache. */
+static double source_now(nm_delay_line *L, const nm_eval *ev, int i, double t, const double *x)
+{
+    if (L->u_stamp[i] != L->stamp) {
+        L->u[i] = L->model->delay_source(ev, i, t, x);
+        L->u_stamp[i] = L->stamp;
+    }
+    return L->u[i];
+}
+
+double nm_delayed(const nm_eval *ev, int i, double t, const double *x)
+{
+    nm_delay_line *L = ev->delays;
+    if (L == NULL)
+        return NAN;
+    double T = L->T[i];
+    if (T <= 0.0)
+        return L->model->delay_source(ev, i, t, x);
+    if (L->mode == NM_DELAY_PADE) {
+        double u = source_now(L, ev, i, t, x);
+        const double *zi = L->z + (size_t)i * (size_t)L->order;
+        double y = L->d * u;
+        for (int k = 0; k < L->order; k++)
+            y += L->c[k] * zi[k];
+        return y;
+    }
+    double s = t - T;
+    if (s < 0.0) {
+        if (L->model->delays[i].has_history)
+            return L->model->delay_history(ev, i, s);
+        return history_at_zero(L, ev, i);
+    }
+    if (L->depth >= NM_DELAY_DEPTH) {
+        nm__format(L->error, sizeof L->error, "%s (%s): delays nested more than %d deep; does "
+                   "the quantity depend on its own delay without a state in between?",
+                   L->model->delays[i].text, L->model->delays[i].where, NM_DELAY_DEPTH);
+        return NAN;
+    }
+    double *xs = L->scratch + (size_t)L->depth * (size_t)(L->n > 0 ? L->n : 1);
+    interpolate(L, s, xs);
+    /* The past is evaluated in the past's segment: a stimulus corner c is
+     * behind s exactly when c + T is behind t, and c + T is a breakpoint. */
+    nm_eval past = *ev;
+    past.t_seg = ev->t_seg - T;
+    L->depth++;
+    double v = L->model->delay_source(&past, i, s, xs);
+    L->depth--;
+    return v;
+}
+
+/* ---------------------------------------------------------------- Padé */
+
+void nm__delays_bind(nm_delay_line *L, const double *y)
+{
+    if (L == NULL)
+        return;
+    L->stamp++;
+    L->z = y != NULL ? y + L->n : NULL;
+}
+
+void nm__delays_pade_rhs(nm_delay_line *L, const nm_eval *ev, double t, const double *y,
+                         double *dz)
+{
+    int N = L->order;
+    for (int i = 0; i < L->nd; i++) {
+        const double *zi = y + L->n + (size_t)i * (size_t)N;
+        double *di = dz + (size_t)i * (size_t)N;
+        if (L->T[i] <= 0.0) {
+            memset(di, 0, (size_t)N * sizeof *di);
+            continue;
+        }
+        double u = source_now(L, ev, i, t, y);
+        double rate = 1.0 / L->T[i];
+        double last = u;
+        for (int k = 0; k < N; k++)
+            last -= L->a[k] * zi[k];
+        for (int k = 0; k < N - 1; k++)
+            di[k] = rate * zi[k + 1];
+        di[N - 1] = rate * last;
+    }
+}
+
+/* -------------------------------------------------------- breakpoints */
+
+double nm__delays_next_break(const nm_delay_line *L, const nm_model *m, const nm_eval *ev,
+                             double t)
+{
+    double best = m->next_break ? m->next_break(ev, t) : HUGE_VAL;
+    if (L == NULL || L->mode != NM_DELAY_EXACT)
+        return best;
+    for (int k = 0; k < L->n_shift; k++) {
+        double s = L->shift[k];
+        if (s > t) {
+            if (s < best)
+                best = s;
+        }
+        if (m->next_break) {
+            double b = m->next_break(ev, t - s) + s;
+            if (b > t && b < best)
+                best = b;
+        }
+    }
+    return best;
+}
+
+int nm__delays_count(const nm_delay_line *L)
+{
+    return L != NULL ? L->count : 0;
+}
