@@ -1,4 +1,5 @@
 # Every model under models/ becomes a simulator in build/models/.
 nm_add_model(decay examples/decay.nm)
 nm_add_model(oscillator examples/oscillator.nm)
+nm_add_model(pendulum_instant examples/pendulum_instant.nm)
 nm_add_model(pendulum_reflex examples/pendulum_reflex.nm)

@@ -50,9 +50,18 @@ def expressions(flat: FlatModel):
                 yield s, s.value
 
 
-def refs(expr):
-    """Names an expression refers to."""
-    return [n for n in walk(expr) if isinstance(n, ast.Ref)]
+def instant_refs(expr):
+    """Names whose current value the expression needs: those inside delay(x, T)
+    are read from the past, so they do not count (delay nesting is checked
+    separately)."""
+    if isinstance(expr, ast.Call) and expr.func == "delay":
+        return [r for a in expr.args[1:] for r in instant_refs(a)]
+    if isinstance(expr, ast.Ref):
+        return [expr]
+    children = list(expr.args) + [v for _, v, _ in expr.kwargs] if isinstance(expr, ast.Call) else \
+        [getattr(expr, a) for a in ("left", "right", "operand", "cond", "then", "other")
+         if isinstance(getattr(expr, a, None), ast.Expr)]
+    return [r for c in children for r in instant_refs(c)]
 
 
 # ------------------------------------------------------------------ rules
@@ -143,7 +152,7 @@ def dependency_graph(flat: FlatModel, kind: str) -> dict:
     for name, d in flat.symbols.items():
         if kind_of(d) == kind:
             v = d.value if kind != "input" else d.default
-            graph[name] = [r.name for r in refs(v)] if v is not None else []
+            graph[name] = [r.name for r in instant_refs(v)] if v is not None else []
             graph[name] = [n for n in graph[name] if kind_of(flat.symbols.get(n, d)) == kind
                            and n in flat.symbols]
     return graph

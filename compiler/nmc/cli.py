@@ -133,6 +133,45 @@ def delay_audit(ir) -> str:
     return "\n".join(lines)
 
 
+def cmd_compile(args) -> int:
+    ir, c = _compile(args.file)
+    out = Path(args.output)
+    if out.suffix == ".c":
+        target = out
+        target.parent.mkdir(parents=True, exist_ok=True)
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        target = out / f"{ir.name}.c"
+    target.write_text(c)
+    print(target)
+    return 0
+
+
+def cmd_build(args) -> int:
+    ir, c = _compile(args.file)
+    exe = Path(args.output) if args.output else Path(ir.name)
+    with tempfile.TemporaryDirectory() as tmp:
+        c_file = Path(tmp) / f"{ir.name}.c"
+        c_file.write_text(c)
+        build_executable(c_file, exe)
+    print(exe)
+    return 0
+
+
+def cmd_run(args) -> int:
+    ir, c = _compile(args.file)
+    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "nm"
+    key = hashlib.sha256((c + " ".join(runtime_link_flags())).encode()).hexdigest()[:16]
+    exe = cache / f"{ir.name}-{key}"
+    if not exe.exists():
+        cache.mkdir(parents=True, exist_ok=True)
+        c_file = cache / f"{ir.name}-{key}.c"
+        c_file.write_text(c)
+        build_executable(c_file, exe)
+    sys.stdout.flush()
+    return subprocess.run([str(exe)] + args.sim_args).returncode
+
+
 def main(argv=None) -> int:
     """Entry point of the ``nmc`` command."""
     p = argparse.ArgumentParser(prog="nmc", description="nm model compiler")

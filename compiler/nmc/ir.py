@@ -14,8 +14,8 @@ from pathlib import Path
 
 from . import ast
 from .check import Dims, dependency_graph, is_bare_number
-from .diagnostics import FileError, NmError, NotConstant, SourcePos
-from .elaborate import FlatModel, kind_of, map_expr, walk
+from .diagnostics import DependencyCycle, FileError, NmError, NotConstant, SourcePos
+from .elaborate import FlatModel, find_cycles, kind_of, map_expr, walk
 from .evaluate import NotConstantError, evaluate
 from .units import DIMENSIONLESS, Dim, parse_unit
 
@@ -48,6 +48,7 @@ class Delay:
     text: str             # as written, for the audit and runtime messages
     time_text: str        # T as written
     lets: list = field(default_factory=list)  # names of the lets x needs, in order
+    inner: list = field(default_factory=list)  # delays evaluated within x (nesting)
 
 
 @dataclass
@@ -215,7 +216,7 @@ def lower(flat: FlatModel, errors: list[NmError]) -> IRModel:
             ir.declared_outputs.append(o.name)
     for e in flat.experiments:
         ir.experiments.append(_experiment(e, flat, consts, value, fold, errors))
-    _slice_lets(ir)
+    _slice_lets(ir, errors)
     return ir
 
 
@@ -251,18 +252,28 @@ def _quote(text: str, pos: SourcePos) -> str:
     return " ".join(p.strip() for p in parts)
 
 
-def _slice_lets(ir: IRModel) -> None:
-    """For each delay, the lets its source needs, in evaluation order."""
+def _slice_lets(ir: IRModel, errors: list) -> None:
+    """For each delay, the lets its source needs (in evaluation order) and
+    the delays evaluated within it; a delay nested in itself is an error."""
     by_name = {q.name: q for q in ir.lets}
     order = {q.name: i for i, q in enumerate(ir.lets)}
     for d in ir.delays:
-        need, todo = set(), [d.source]
+        need, inner, todo = set(), set(), [d.source]
         while todo:
             for n in walk(todo.pop()):
                 if isinstance(n, ast.Ref) and n.name in by_name and n.name not in need:
                     need.add(n.name)
                     todo.append(by_name[n.name].value)
+                elif isinstance(n, DelayRef):
+                    inner.add(n.index)
         d.lets = sorted(need, key=order.get)
+        d.inner = sorted(inner)
+    graph = {d.index: d.inner for d in ir.delays}
+    for cycle in find_cycles(graph):
+        d = ir.delays[cycle[0]]
+        errors.append(DependencyCycle(d.pos, f"{d.text} delays a quantity that depends on "
+                                      "this same delay with no state in between; make that "
+                                      "quantity a state"))
 
 
 def _const(expr, env, errors) -> float:

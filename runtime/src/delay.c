@@ -38,7 +38,7 @@ struct nm_delay_line {
     int n;                      /* model states */
     int nd;                     /* delays */
     double *T;                  /* nd delay times */
-    double t_max, t_min;        /* longest and shortest positive delay */
+    double t_max, t_min;        /* longest reach back (nested delays add up), shortest delay */
     /* History before t = 0 without a declared history: x at 0, computed lazily. */
     double *hist0;
     unsigned char *hist0_state; /* 0 not yet, 1 computing, 2 ready */
@@ -131,6 +131,20 @@ static void pade_coefficients(nm_delay_line *L, int N)
     L->order = N;
 }
 
+/* How far back delay i reads: its T plus the longest chain of delays nested
+ * in its quantity (the compiler rejects cycles; depth is a guard). */
+static double reach(const nm_model *m, const double *T, int i, int depth)
+{
+    double inner = 0.0;
+    const nm_delay_info *d = &m->delays[i];
+    for (int k = 0; k < d->n_inner && depth < NM_DELAY_DEPTH; k++) {
+        double r = reach(m, T, d->inner[k], depth + 1);
+        if (r > inner)
+            inner = r;
+    }
+    return T[i] + inner;
+}
+
 nm_status nm__delays_create(nm_sim *sim, nm_delay_mode mode, int order, double t_end,
                             nm_delay_line **out)
 {
@@ -162,10 +176,13 @@ nm_status nm__delays_create(nm_sim *sim, nm_delay_mode mode, int order, double t
         if (!(L->T[i] >= 0.0) || !isfinite(L->T[i]))
             return nm__fail(sim, NM_ERR_USAGE, "%s (%s): the delay is %g s; it must be a "
                             "finite time >= 0", d->text, d->where, L->T[i]);
-        if (L->T[i] > L->t_max)
-            L->t_max = L->T[i];
         if (L->T[i] > 0.0 && L->T[i] < L->t_min)
             L->t_min = L->T[i];
+    }
+    for (int i = 0; i < L->nd; i++) {
+        double r = reach(m, L->T, i, 0);
+        if (r > L->t_max)
+            L->t_max = r;
     }
     if (mode == NM_DELAY_PADE) {
         pade_coefficients(L, order);

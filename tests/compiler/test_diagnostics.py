@@ -128,6 +128,55 @@ CASES = [
      x' = -x
      """,
      "m.nm:3:6: error: the derivative of 'x' must be in 1/s (frequency), but this is dimensionless"),
+    ("negative delay",
+     """
+     model m
+     param k = 1 1/s
+     state x = 1
+     x' = -k * delay(x, -2 ms)
+     """,
+     "m.nm:4:20: error: a delay cannot be negative (this is -0.002 s)"),
+    ("non-constant delay",
+     """
+     model m
+     param k = 1 1/s
+     state x = 1
+     x' = -k * delay(x, x * 1 s)
+     """,
+     "m.nm:4:20: error: argument 2 of delay() cannot depend on state 'x'; its breakpoints must be known before the run"),
+    ("delay that is not a time",
+     """
+     model m
+     param k = 1 1/s
+     state x = 1
+     x' = -k * delay(x, 3 m)
+     """,
+     "m.nm:4:20: error: delay() needs a time as argument 2, got m (length)"),
+    ("delay history in the wrong unit",
+     """
+     model m
+     param k = 1 1/s
+     state x : m = 1 m
+     x' = -k * delay(x, 1 s, history = 2 s)
+     """,
+     "m.nm:4:35: error: the history of a delay must be in the delayed quantity's unit, m (length), not s (time)"),
+    ("delay nested in itself",
+     """
+     model m
+     param k = 1 1/s
+     state x = 1
+     let y = x + delay(y, 1 s)
+     x' = -k * y
+     """,
+     "m.nm:4:13: error: delay(y, 1 s) delays a quantity that depends on this same delay with no state in between; make that quantity a state"),
+    ("unknown keyword of delay",
+     """
+     model m
+     param k = 1 1/s
+     state x = 1
+     x' = -k * delay(x, 1 s, histroy = 1)
+     """,
+     "m.nm:4:25: error: delay() takes no argument named 'histroy' (did you mean 'history'?)"),
     ("if branches in different units",
      """
      model m

@@ -82,8 +82,8 @@ def test_oscillator_step_force_is_exact_across_the_step(sim):
     assert force[t < 0.5].max() == 0.0 and force[t >= 0.5].min() == 1.0  # right-continuous at 0.5 s
 
 
-def test_pendulum_reflex_matches_reference(sim):
-    r = sim("pendulum_reflex", "--experiment", "push_recovery", "--record", "theta,omega,push", *TIGHT)
+def test_pendulum_instant_matches_reference(sim):
+    r = sim("pendulum_instant", "--experiment", "push_recovery", "--record", "theta,omega,push", *TIGHT)
     assert r.code == 0, r.stderr
     t, theta = r.column("t"), r.column("theta")
     m, L, g, Kp, Kd = 70.0, 0.9, 9.81, 1200.0, 300.0

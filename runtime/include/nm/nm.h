@@ -120,6 +120,8 @@ typedef struct nm_delay_info {
     const char *text;        /* as written, e.g. "delay(theta, tau)" */
     const char *where;       /* "file.nm:LINE" */
     int has_history;         /* 1: delay_history gives x before t = 0; 0: x(0) */
+    int n_inner;             /* delays evaluated within x (x = f(delay(y, T2))) */
+    const int *inner;        /* their indices; the nesting has no cycles */
 } nm_delay_info;
 
 /** The model, filled in by generated code. Signals: states, inputs, lets, outputs. */

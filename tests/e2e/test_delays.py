@@ -1,0 +1,181 @@
+"""Delay equations against known solutions (exact mode) and Padé mode
+against the exact characteristic root. Tolerances are stated per test; the
+simulators run at rtol 1e-8 unless a test says otherwise."""
+import bisect
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.optimize import curve_fit
+from scipy.special import lambertw
+
+from conftest import run_sim
+
+HERE = Path(__file__).parent
+TIGHT = ("--rtol", "1e-8", "--atol", "1e-12")
+
+
+@pytest.fixture(scope="module")
+def models(nmc_build):
+    return {name: nmc_build(HERE / "models" / f"{name}.nm")
+            for name in ("dde_unit", "dde_cos", "logistic", "delayed_input")}
+
+
+def unit_dde(t, k=1.0, T=1.0):
+    """x' = -k x(t - T), x = 1 for t <= 0, by the method of steps:
+    x(t) = sum over j with t >= (j-1)T of (-k)^j (t - (j-1)T)^j / j!."""
+    t = np.asarray(t, dtype=float)
+    out = np.zeros_like(t)
+    for j in range(int(t.max() / T) + 3):
+        s = t - (j - 1) * T
+        out += np.where(s >= 0, (-k) ** j * np.maximum(s, 0) ** j / math.factorial(j), 0.0)
+    return out
+
+
+def rel_error(got, want):
+    return np.max(np.abs(got - want)) / np.max(np.abs(want))
+
+
+def method_of_steps(f, y0, history, tau, t_end, corners=()):
+    """High-accuracy reference for y' = f(t, y, y(t - tau)): DOP853 at
+    rtol 1e-13 on each interval between multiples of tau and the corners,
+    with the delayed value from the dense output of earlier intervals."""
+    cuts = sorted(set([k * tau for k in range(1, int(t_end / tau) + 1)] + list(corners) + [t_end]))
+    starts, sols = [], []
+
+    def past(s):
+        if s <= 0 or not sols:
+            return history(s)
+        i = bisect.bisect_right(starts, s) - 1
+        return sols[i].sol(s)
+
+    a, y = 0.0, np.asarray(y0, dtype=float)
+    for b in cuts:
+        if b <= a:
+            continue
+        sol = solve_ivp(lambda t, y: f(t, y, past(t - tau)), (a, b), y, method="DOP853",
+                        rtol=1e-13, atol=1e-15, dense_output=True)
+        starts.append(a)
+        sols.append(sol)
+        a, y = b, sol.y[:, -1]
+
+    def at(t):
+        return np.array([past(s) for s in t])
+    return at
+
+
+def test_unit_dde_matches_piecewise_polynomial(models):
+    r = run_sim(models["dde_unit"], *TIGHT)
+    assert r.code == 0, r.stderr
+    t, x = r.column("t"), r.column("x")
+    assert rel_error(x, unit_dde(t)) < 1e-6  # over five delay intervals
+
+
+def test_unit_dde_error_falls_with_tolerance(models):
+    errors = []
+    for rtol in (1e-5, 1e-7, 1e-9):
+        r = run_sim(models["dde_unit"], "--rtol", rtol, "--atol", rtol * 1e-3)
+        t, x = r.column("t"), r.column("x")
+        errors.append(rel_error(x, unit_dde(t)))
+    assert errors[0] > errors[1] > errors[2]
+    assert errors[2] < errors[0] / 100
+
+
+def test_declared_history_gives_closed_form(models):
+    r = run_sim(models["dde_cos"], *TIGHT)
+    assert r.code == 0, r.stderr
+    t, x = r.column("t"), r.column("x")
+    assert rel_error(x, np.cos(2 * t)) < 1e-6
+
+
+def test_delayed_logistic_matches_reference(models):
+    r = run_sim(models["logistic"], *TIGHT)
+    assert r.code == 0, r.stderr
+    t, x = r.column("t"), r.column("x")
+    ref = method_of_steps(lambda t, y, yd: 1.2 * y * (1 - yd), [0.2], lambda s: np.array([0.2]),
+                          1.0, 12.0)
+    assert rel_error(x, ref(t)[:, 0]) < 1e-6
+
+
+def test_pendulum_reflex_with_its_delays_matches_reference(sim):
+    r = sim("pendulum_reflex", "--record", "theta,omega", *TIGHT)
+    assert r.code == 0, r.stderr
+    t, theta = r.column("t"), r.column("theta")
+    m, L, g, Kp, Kd, tau = 70.0, 0.9, 9.81, 1200.0, 300.0, 0.035
+
+    def f(t, y, yd):
+        push = 40.0 if 0.5 <= t < 0.6 else 0.0
+        return [y[1], (m * g * L * np.sin(y[0]) - Kp * yd[0] - Kd * yd[1] + push) / (m * L**2)]
+
+    ref = method_of_steps(f, [0.02, 0.0], lambda s: np.array([0.02, 0.0]), tau, 3.0,
+                          corners=(0.5, 0.6))
+    assert rel_error(theta, ref(t)[:, 0]) < 1e-6
+
+
+def test_delay_longer_than_the_run_uses_history_only(models):
+    r = run_sim(models["dde_unit"], "--set", "T=10", *TIGHT)
+    t, x = r.column("t"), r.column("x")
+    assert np.max(np.abs(x - (1 - t))) < 1e-9
+
+
+def test_zero_delay_is_exact(models):
+    r = run_sim(models["dde_unit"], "--set", "T=0", *TIGHT)
+    assert r.code == 0, r.stderr
+    t, x = r.column("t"), r.column("x")
+    assert rel_error(x, np.exp(-t)) < 1e-6
+
+
+def test_negative_delay_at_run_time_is_an_error(nmc_build, tmp_path):
+    model = tmp_path / "neg.nm"
+    model.write_text("model neg\nparam T = 1 s\nparam k = 1 1/s\nstate x = 1\nx' = -k * delay(x, T)\n")
+    r = run_sim(nmc_build(model), "--set", "T=-0.5")
+    assert r.code == 2 and r.stdout == ""
+    assert r.stderr.strip() == ("error: delay(x, T) (neg.nm:5): the delay is -0.5 s; "
+                                "it must be a finite time >= 0")
+
+
+def test_delayed_step_input_and_nested_delay(models):
+    r = run_sim(models["delayed_input"], *TIGHT)
+    assert r.code == 0, r.stderr
+    t, x, y, u_late = r.column("t"), r.column("x"), r.column("y"), r.column("u_late")
+    assert np.max(np.abs(x - np.maximum(0, t - 0.6))) < 1e-9
+    assert u_late[t < 0.6 - 1e-9].max() == 0.0 and u_late[t >= 0.6 - 1e-9].min() == 1.0
+    assert rel_error(y, unit_dde(t, 1.0, 1.0)) < 1e-6  # T1 + T2 = 1 s
+
+
+def fit_mode(t, x):
+    """sigma, omega of A exp(sigma t) cos(omega t + phi) fitted to (t, x)."""
+    def model(t, a, sigma, omega, phi):
+        return a * np.exp(sigma * t) * np.cos(omega * t + phi)
+    guess = (np.max(np.abs(x)) / np.exp(-0.3 * t[0]), -0.3, 1.3, 0.0)
+    best = None
+    for phi in np.linspace(-3, 3, 7):
+        try:
+            p, _ = curve_fit(model, t, x, p0=guess[:3] + (phi,), maxfev=20000)
+        except RuntimeError:
+            continue
+        res = np.sum((model(t, *p) - x) ** 2)
+        if best is None or res < best[0]:
+            best = (res, p)
+    return best[1][1], abs(best[1][2])
+
+
+def test_pade_mode_converges_to_the_exact_root(models):
+    """x' = -x(t - 1): the rightmost characteristic root is W0(-1) (Lambert W).
+    It is read off the simulated decay (t in [8, 25] s, where the next root's
+    mode has died out by a factor of 1e-6)."""
+    root = complex(lambertw(-1.0, 0))
+    errors = {}
+    for mode in ("exact", "pade:2", "pade:3", "pade:5"):
+        r = run_sim(models["dde_unit"], "--t-end", "25", "--sample", "0.02", "--delays", mode,
+                    "--rtol", "1e-11", "--atol", "1e-14")
+        assert r.code == 0, r.stderr
+        t, x = r.column("t"), r.column("x")
+        sel = t >= 8.0
+        sigma, omega = fit_mode(t[sel], x[sel])
+        errors[mode] = abs(complex(sigma, omega) - root)
+    assert errors["exact"] < 1e-5          # the fit itself is good to this
+    assert errors["pade:5"] < 1e-3
+    assert errors["pade:2"] > errors["pade:3"] > errors["pade:5"]
