@@ -1,0 +1,158 @@
+/*
+ * The delay line (delay.c) on its own: the history window stays bounded by
+ * the longest delay, interpolation reproduces the stored step polynomials
+ * exactly, history before t = 0 and zero delays, and Padé filters at rest.
+ */
+#include "test_util.h"
+
+#include "../../runtime/src/nm_internal.h"
+
+/* One state, one delay of it with T = p[0]. */
+static const nm_param_info line_params[] = {
+    {"T", "s", {0, 0, 1, 0, 0, 0, 0}, 0.0, HUGE_VAL, "", "line.nm:2"},
+};
+static const nm_signal_info line_signals[] = {{"x", "1", NM_SIGNAL_STATE, "line.nm:3"}};
+static const nm_delay_info line_delays[] = {{"delay(x, T)", "line.nm:4", 0, 0, NULL}};
+
+static void line_defaults(double *p, const unsigned char *given)
+{
+    if (!given[0])
+        p[0] = 0.1;
+}
+
+static void line_times(const double *p, double *T)
+{
+    T[0] = p[0];
+}
+
+static double line_source(const nm_eval *ev, int i, double t, const double *x)
+{
+    (void)ev;
+    (void)i;
+    (void)t;
+    return x[0];
+}
+
+static const nm_model line_model = {
+    .name = "line", .n_state = 1, .n_param = 1, .n_signal = 1,
+    .params = line_params, .signals = line_signals, .param_defaults = line_defaults,
+    .n_delay = 1, .delays = line_delays, .delay_times = line_times,
+    .delay_source = line_source,
+};
+
+/* x(t) = t^3 - 2 t, whose cubic step polynomials are exact. */
+static double cubic(double t, int k)
+{
+    switch (k) {
+    case 0: return t * t * t - 2.0 * t;
+    case 1: return 3.0 * t * t - 2.0;
+    case 2: return 6.0 * t / 2.0;
+    default: return 6.0 / 6.0;
+    }
+}
+
+static nm_delay_line *make_line(nm_sim *sim, nm_delay_mode mode, int order)
+{
+    nm_delay_line *L = NULL;
+    assert_int_equal(nm__delays_create(sim, mode, order, 100.0, &L), NM_OK);
+    assert_non_null(L);
+    return L;
+}
+
+static void window_is_bounded_by_the_longest_delay(void **state)
+{
+    (void)state;
+    nm_sim *sim = nm_sim_create(&line_model);
+    nm_delay_line *L = make_line(sim, NM_DELAY_EXACT, 0);
+    double x0 = 0.0;
+    nm_eval ev = {sim->p, -1, 0.0, L};
+    nm__delays_start(L, &ev, &x0, NULL);
+    int most = 0;
+    double h = 1e-3, prev = 0.0;
+    for (int k = 1; k <= 100000; k++) { /* 100 s of 1 ms steps, T = 0.1 s */
+        double t = k * h;
+        double *c = nm__delays_new_step(L, t, 0, prev);
+        assert_non_null(c);
+        c[0] = t;
+        prev = t;
+        if (nm__delays_count(L) > most)
+            most = nm__delays_count(L);
+    }
+    /* 100 steps span the window; a few more are the step in progress. */
+    assert_true(most <= 103);
+    assert_true(most >= 100);
+    nm__delays_free(L);
+    nm_sim_destroy(sim);
+}
+
+static void lookup_reproduces_step_polynomials(void **state)
+{
+    (void)state;
+    nm_sim *sim = nm_sim_create(&line_model);
+    nm_delay_line *L = make_line(sim, NM_DELAY_EXACT, 0);
+    double x0 = cubic(0.0, 0), prev = 0.0;
+    nm_eval ev = {sim->p, -1, 0.0, L};
+    nm__delays_start(L, &ev, &x0, NULL);
+    for (int k = 1; k <= 40; k++) {
+        double t = 0.0137 * k;
+        double *c = nm__delays_new_step(L, t, 3, prev);
+        for (int j = 0; j <= 3; j++)
+            c[j] = cubic(t, j);
+        prev = t;
+    }
+    double now = cubic(0.5, 0);
+    for (double t = 0.1; t <= 0.54; t += 0.0371)
+        assert_near(nm_delayed(&ev, 0, t, &now), cubic(t - 0.1, 0), 1e-14);
+    /* before t = T: the value at t = 0 */
+    assert_near(nm_delayed(&ev, 0, 0.05, &now), x0, 0.0);
+    nm__delays_free(L);
+    nm_sim_destroy(sim);
+}
+
+static void zero_delay_is_the_current_value(void **state)
+{
+    (void)state;
+    nm_sim *sim = nm_sim_create(&line_model);
+    assert_int_equal(nm_sim_set(sim, "T", 0.0), NM_OK);
+    nm_delay_line *L = make_line(sim, NM_DELAY_EXACT, 0);
+    double x0 = 1.0, now = 42.0;
+    nm_eval ev = {sim->p, -1, 0.0, L};
+    nm__delays_start(L, &ev, &x0, NULL);
+    assert_near(nm_delayed(&ev, 0, 3.0, &now), 42.0, 0.0);
+    assert_true(isinf(nm__delays_max_step(L))); /* no positive delay, no cap */
+    nm__delays_free(L);
+    nm_sim_destroy(sim);
+}
+
+static void pade_filter_starts_at_rest(void **state)
+{
+    (void)state;
+    nm_sim *sim = nm_sim_create(&line_model);
+    for (int order = 1; order <= 8; order++) {
+        nm_delay_line *L = make_line(sim, NM_DELAY_PADE, order);
+        assert_int_equal(nm__delays_n_aug(L), order);
+        double y[9] = {0.7}; /* x, then the filter states */
+        nm_eval ev = {sim->p, -1, 0.0, L};
+        nm__delays_start(L, &ev, y, y + 1);
+        double dz[8];
+        nm__delays_bind(L, y);
+        nm__delays_pade_rhs(L, &ev, 0.0, y, dz);
+        for (int k = 0; k < order; k++)
+            assert_near(dz[k], 0.0, 1e-15);
+        nm__delays_bind(L, y);
+        assert_near(nm_delayed(&ev, 0, 0.0, y), 0.7, 1e-15); /* DC gain exactly 1 */
+        nm__delays_free(L);
+    }
+    nm_sim_destroy(sim);
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(window_is_bounded_by_the_longest_delay),
+        cmocka_unit_test(lookup_reproduces_step_polynomials),
+        cmocka_unit_test(zero_delay_is_the_current_value),
+        cmocka_unit_test(pade_filter_starts_at_rest),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}
