@@ -169,6 +169,44 @@ class Experiment(Decl):
 
 
 @dataclass
+class Use(Decl):
+    target: str           # "std.he2001" or a path
+    is_path: bool
+
+
+@dataclass
+class Component(Decl):
+    name: str
+    params: list          # [Param] from the header
+    body: list            # declarations
+
+
+@dataclass
+class Instance(Decl):
+    name: str
+    component: str
+    component_pos: SourcePos
+    args: list            # [(name, Expr, pos)]
+
+
+@dataclass
+class Connect(Decl):
+    target: str           # dotted "inst.port"
+    value: Expr
+
+
+@dataclass
+class Pathway(Decl):
+    name: str
+    source: str
+    source_pos: SourcePos
+    target: str
+    target_pos: SourcePos
+    gain: Expr | None
+    delay: Expr | None
+
+
+@dataclass
 class Module:
     """One parsed file."""
 

@@ -39,6 +39,7 @@ BUILTINS.update({
     "noise": Builtin("noise", 3, 3, "noise", "nm_noise", True),
     "table": Builtin("table", 2, 2, "table", "nm_table_at", True),
     "delay": Builtin("delay", 2, 2, "delay", "nm_delayed", keywords=("history",)),
+    "tf": Builtin("tf", 2, 2, "tf", ""),  # realised as states by the lowering
 })
 
 # Names with a fixed meaning; a declaration may not shadow them.
@@ -49,4 +50,4 @@ RESERVED = set(BUILTINS) | set(BUILTIN_NAMES)
 # Stimulus arguments that are times or other run constants, by position:
 # they fix the breakpoints, so they may depend only on params and consts.
 STATIC_ARGS = {"step": (0,), "pulse": (0, 1), "ramp": (0, 1), "sine": (), "noise": (1, 2),
-               "table": (), "delay": (1,)}
+               "table": (), "delay": (1,), "tf": (0,)}

@@ -15,9 +15,10 @@ from .diagnostics import (ArgumentError, DependencyCycle, MissingDerivative, NmE
                           did_you_mean)
 from .elaborate import FlatModel, find_cycles, kind_of, walk
 from .evaluate import NotConstantError, evaluate
+from .transfer import LaplaceS, proper
 from .units import DIMENSIONLESS, FREQUENCY, TIME, Dim
 
-SIGNAL_KINDS = ("state", "input", "let", "output")
+SIGNAL_KINDS = ("state", "input", "let")
 
 
 class _Special:
@@ -72,6 +73,8 @@ def check_names(flat: FlatModel, errors: list) -> None:
     known = set(flat.symbols) | set(BUILTIN_NAMES)
     for _, expr in expressions(flat):
         for n in walk(expr):
+            if isinstance(n, ast.Ref) and n.pos in flat.reported:
+                continue
             if isinstance(n, ast.Ref) and n.name not in known:
                 errors.append(UnknownName(n.pos, f"unknown name '{n.name}'" + did_you_mean(n.name, known)))
             elif isinstance(n, ast.Call) and n.func not in BUILTINS:
@@ -246,12 +249,22 @@ def check_units(flat: FlatModel, errors: list) -> None:
         if st is None or kind_of(st) != "state":
             continue
         got = dims.expr(d.value)
-        want = dims.of_symbol(d.name) / TIME
-        if got not in (ANY, BOOL) and got != want and isinstance(want, Dim):
+        want = dims.of_symbol(d.name)
+        want = want / TIME if isinstance(want, Dim) else ANY
+        if got not in (ANY, BOOL) and want is not ANY and got != want:
             errors.append(UnitMismatch(d.value.pos, f"the derivative of '{d.name}' must be in "
                                        f"{want.describe()}, but this is {got.describe()}"))
         elif got is BOOL:
             errors.append(TypeMismatch(d.value.pos, "expected a quantity, got a condition"))
+    for name, port in flat.ports.items():
+        want = dims.of_symbol(name)
+        for value, pos, what in port.connections:
+            got = dims.expr(value)
+            if got is BOOL:
+                errors.append(TypeMismatch(pos, "expected a quantity, got a condition"))
+            elif got is not ANY and isinstance(want, Dim) and got != want:
+                errors.append(UnitMismatch(pos, f"{what} into '{name}' brings {got.describe()}, "
+                                           f"but '{name}' is in {want.describe()}"))
     for e in flat.experiments:
         for s in e.body:
             if s.value is None:
@@ -294,13 +307,18 @@ class Dims:
         d = self.flat.symbols.get(name)
         if d is None:
             return DIMENSIONLESS if name in ("pi",) else (TIME if name == "t" else ANY)
+        ann = getattr(d, "unit", None)
+        if name in self.flat.ports and ann is not None:
+            self.memo[name] = ann.dim  # its connections are checked one by one
+            return ann.dim
         self.memo[name] = ANY  # guards against cycles (reported elsewhere)
         k = kind_of(d)
         value = {"input": getattr(d, "default", None), "state": getattr(d, "initial", None)}.get(
             k, getattr(d, "value", None))
         got = self.expr(value) if value is not None else (DIMENSIONLESS if d.unit is None else ANY)
-        ann = getattr(d, "unit", None)
-        if ann is not None:
+        if name in self.flat.ports:  # each connection is checked on its own
+            result = ann.dim if ann is not None else (DIMENSIONLESS if got is ANY else got)
+        elif ann is not None:
             result = ann.dim
             if got is BOOL:
                 self.errors.append(TypeMismatch(value.pos, "expected a quantity, got a condition"))
@@ -310,6 +328,9 @@ class Dims:
                                                 f"{got.describe()}"))
         else:
             result = DIMENSIONLESS if got is ANY else got
+            if got is ANY:  # maybe a guard hit inside a cycle: decide again next time
+                del self.memo[name]
+                return result
         if k == "param" and d.bounds and isinstance(result, Dim):
             for b in d.bounds:
                 bd = self.expr(b)
@@ -364,6 +385,8 @@ class Dims:
             return b if a is ANY else a
         if isinstance(e, ast.Call):
             return self._call(e)
+        if isinstance(e, LaplaceS):
+            raise TypeMismatch(e.pos, "s, the Laplace variable, is only meaningful inside tf()")
         raise TypeError(f"unexpected node {e!r}")
 
     def _binop(self, e):
@@ -411,6 +434,8 @@ class Dims:
             return ANY  # reported by check_names / check_calls
         if e.func == "table":
             return DIMENSIONLESS
+        if e.func == "tf":
+            return self._tf(e)
         args = [self._num_or_bool(a) for a in e.args]
 
         def need(i, want, what):
@@ -471,6 +496,49 @@ class Dims:
                                        f"not {h.describe()}")
             return args[0]
         raise TypeError(rule)
+
+
+    def _tf(self, e):
+        """Units of tf(N/D, u): the coefficient of s^k must be in (that of s^0)
+        times s^k, a bare number fits any; the output is N(0)/D(0) times u."""
+        num, den = proper(e)
+        gains = []
+        for coeffs in (num, den):
+            base = None
+            for k, c in enumerate(coeffs):
+                d = self._coefficient_dim(c)
+                if d is ANY:
+                    continue
+                d0 = d / TIME ** k
+                if base is None:
+                    base = d0
+                elif d0 != base:
+                    raise UnitMismatch(c.pos, f"inconsistent units in tf(): the coefficient of "
+                                       f"s^{k} is {d.describe()}, which does not match the "
+                                       f"other terms ({(base * TIME ** k).describe()} needed)")
+            gains.append(base if base is not None else DIMENSIONLESS)
+        u = self._num_or_bool(e.args[1])
+        if u is ANY:
+            return ANY
+        return gains[0] / gains[1] * u
+
+
+    def _coefficient_dim(self, c):
+        """A tf() coefficient's dimension; its bare numbers fit any unit
+        (s/33 means s/(33 1/s))."""
+        if isinstance(c, ast.Num):
+            return c.dim if " " in c.text else ANY
+        if isinstance(c, ast.Neg):
+            return self._coefficient_dim(c.operand)
+        if isinstance(c, ast.BinOp) and c.op in "*/":
+            a, b = self._coefficient_dim(c.left), self._coefficient_dim(c.right)
+            if ANY in (a, b):
+                return ANY
+            return a * b if c.op == "*" else a / b
+        if isinstance(c, ast.BinOp) and c.op in "+-":
+            a, b = self._coefficient_dim(c.left), self._coefficient_dim(c.right)
+            return b if a is ANY else a
+        return self._num_or_bool(c)
 
 
 RULES = (check_names, check_derivatives, check_calls, check_cycles, check_static, check_units)

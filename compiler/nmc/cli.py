@@ -38,7 +38,7 @@ def _read(path: str) -> str:
 
 def _report(err: NmErrors, path: str, text: str) -> None:
     for e in err.errors:
-        print(render(e, {path: text}), file=sys.stderr)
+        print(render(e, {**err.sources, path: text}), file=sys.stderr)
     n = len(err.errors)
     print(f"{n} error{'s' if n != 1 else ''} in {path}", file=sys.stderr)
 

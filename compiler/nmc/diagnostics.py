@@ -100,8 +100,9 @@ class TypeMismatch(NmError):
 class NmErrors(Exception):
     """Several diagnostics at once, sorted by position."""
 
-    def __init__(self, errors: list[NmError]):
+    def __init__(self, errors: list[NmError], sources: dict | None = None):
         self.errors = sorted(errors, key=NmError.sort_key)
+        self.sources = sources or {}  # file -> text of every file involved (used libraries)
         super().__init__("\n".join(e.message for e in self.errors))
 
 

@@ -1,36 +1,53 @@
 """Elaborate: parsed module -> flat model.
 
-Builds the one namespace of a model (declarations by name, in source
-order), reports duplicates and names that shadow built-ins, inlines user
-functions at their call sites, and merges each variant with the experiment
-it is a variant of. Later language features (components, instances,
-pathways, transfer functions) are flattened here too.
+Loads the files a model uses, expands every instance of a component into
+prefixed declarations (``mn = motoneuron()`` gives ``mn.rate``), resolves
+each name in its component's scope, turns pathways into a gain and a delay
+param plus a connection, sums the connections into each input port,
+inlines user functions at their call sites, and merges each variant with
+the experiment it is a variant of. Reports duplicates, names that shadow
+built-ins, unknown components and ports, and bad connections.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 from . import ast
 from .builtins import BUILTINS, RESERVED
-from .diagnostics import (ArgumentError, DependencyCycle, DuplicateName, NmError,
-                          ShadowsBuiltin, UnknownName, did_you_mean)
+from .diagnostics import (ArgumentError, DependencyCycle, DuplicateName, FileError,
+                          MissingDerivative, NmError, ShadowsBuiltin, TypeMismatch, UnknownName,
+                          did_you_mean)
+from .transfer import mark_laplace
+from .units import DIMENSIONLESS, TIME
 
-KINDS = ("param", "const", "input", "state", "let", "output")
+@dataclass
+class Port:
+    """An input port of an instance: its value is the sum of its connections."""
+
+    name: str
+    pos: object
+    unit: object                     # UnitAnn or None
+    connections: list = field(default_factory=list)  # [(Expr, pos, what)]
 
 
 @dataclass
 class FlatModel:
-    """A model's declarations by name, fns already inlined."""
+    """A model's declarations by flat name (instances expanded: ``mn.rate``),
+    fns inlined, ports turned into lets that sum their connections."""
 
     name: str
     title: str
     file: str
     symbols: dict = field(default_factory=dict)      # name -> decl (Param, Const, ...)
     derivatives: dict = field(default_factory=dict)  # state name -> Derivative
-    stray_derivatives: list = field(default_factory=list)  # of names that are no state
-    outputs: list = field(default_factory=list)      # Output decls, in order
+    outputs: list = field(default_factory=list)      # the model's declared Outputs, in order
     experiments: list = field(default_factory=list)  # merged Experiments
-    text: str = ""                                   # the source text
+    text: str = ""                                   # the model's source text
+    sources: dict = field(default_factory=dict)      # file -> text, for diagnostics
+    ports: dict = field(default_factory=dict)        # port (a let) name -> Port
+    reported: set = field(default_factory=set)       # positions of names already reported unknown
+    output_lets: set = field(default_factory=set)    # lets declared with `output NAME = EXPR`
 
 
 def kind_of(decl) -> str:
@@ -38,36 +55,88 @@ def kind_of(decl) -> str:
     return type(decl).__name__.lower()
 
 
-def elaborate(module: ast.Module, errors: list[NmError]) -> FlatModel:
-    """Flatten ``module``; append diagnostics to ``errors``."""
-    flat = FlatModel(module.name, module.title, module.file, text=module.text)
-    fns: dict[str, ast.Function] = {}
-    exps: dict[str, ast.Experiment] = {}
+STD_DIR = Path(__file__).resolve().parents[2] / "dsl" / "std"
 
-    def declare(name, pos, decl):
-        if name in RESERVED:
-            errors.append(ShadowsBuiltin(pos, f"'{name}' is a built-in name and cannot be redeclared"))
-            return
-        prev = flat.symbols.get(name) or fns.get(name)
-        if prev is not None:
-            errors.append(DuplicateName(pos, f"'{name}' is already declared at {prev.pos}"))
-            return
-        if isinstance(decl, ast.Function):
-            fns[name] = decl
+
+class _Library:
+    """Components, fns and consts of the model file and every file it uses."""
+
+    def __init__(self, errors):
+        self.errors = errors
+        self.components: dict[str, ast.Component] = {}
+        self.fns: dict[str, ast.Function] = {}
+        self.consts: dict[str, ast.Const] = {}
+        self.sources: dict[str, str] = {}
+        self.loading: list[str] = []
+
+    def add(self, d):
+        table = {ast.Component: self.components, ast.Function: self.fns,
+                 ast.Const: self.consts}[type(d)]
+        prev = self.components.get(d.name) or self.fns.get(d.name) or self.consts.get(d.name)
+        if d.name in RESERVED:
+            self.errors.append(ShadowsBuiltin(d.pos, f"'{d.name}' is a built-in name and cannot "
+                                                     "be redeclared"))
+        elif prev is not None:
+            self.errors.append(DuplicateName(d.pos, f"'{d.name}' is already declared at {prev.pos}"))
         else:
-            flat.symbols[name] = decl
+            table[d.name] = d
 
-    for d in module.decls:
-        if isinstance(d, ast.Output):
-            if d.value is not None:
-                declare(d.name, d.pos, d)
-            flat.outputs.append(d)
-        elif isinstance(d, ast.Derivative):
-            if d.name in flat.derivatives:
-                errors.append(DuplicateName(d.name_pos, f"the derivative of '{d.name}' is already "
-                                                        f"given at {flat.derivatives[d.name].pos}"))
+    def use(self, u: ast.Use, from_file: str):
+        """Load a used file: its components, fns and consts join the library."""
+        from .parse import parse
+        if u.is_path:
+            path = (Path(from_file).parent / u.target)
+        else:
+            parts = u.target.split(".")
+            if parts[0] != "std" or len(parts) < 2:
+                self.errors.append(UnknownName(u.pos, f"unknown library '{u.target}'; use "
+                                               "std.NAME (dsl/std/NAME.nm) or a file in quotes"))
+                return
+            path = STD_DIR.joinpath(*parts[1:]).with_suffix(".nm")
+        key = str(path.resolve()) if path.exists() else str(path)
+        if key in self.loading:
+            self.errors.append(DependencyCycle(u.pos, f"'{u.target}' uses itself: "
+                                               + " -> ".join(self.loading + [key])))
+            return
+        if key in self.sources:
+            return
+        try:
+            text = path.read_text(encoding="utf-8")
+        except OSError as e:
+            self.errors.append(FileError(u.pos, f"cannot read '{u.target}' ({path}): {e.strerror}"))
+            return
+        name = str(path) if u.is_path else f"{u.target}.nm"
+        self.sources[key] = text
+        try:
+            module = parse(text, name)
+        except NmError as e:
+            self.sources[name] = text
+            self.errors.append(e)
+            return
+        self.sources[name] = text
+        self.loading.append(key)
+        for d in module.decls:
+            if isinstance(d, ast.Use):
+                self.use(d, name if u.is_path else str(path))
+            elif isinstance(d, (ast.Component, ast.Function, ast.Const)):
+                self.add(d)
             else:
-                flat.derivatives[d.name] = d
+                self.errors.append(TypeMismatch(d.pos, "a used file may declare only components, "
+                                                "fns and consts"))
+        self.loading.pop()
+
+
+def elaborate(module: ast.Module, errors: list[NmError]) -> FlatModel:
+    """Flatten ``module`` (and the files it uses); append diagnostics to errors."""
+    flat = FlatModel(module.name, module.title, module.file, text=module.text)
+    lib = _Library(errors)
+    lib.sources[module.file] = module.text
+    body, exps = [], {}
+    for d in module.decls:
+        if isinstance(d, ast.Use):
+            lib.use(d, module.file)
+        elif isinstance(d, (ast.Component, ast.Function)):
+            lib.add(d)
         elif isinstance(d, ast.Experiment):
             if d.name in exps:
                 errors.append(DuplicateName(d.pos, f"experiment '{d.name}' is already declared "
@@ -75,33 +144,197 @@ def elaborate(module: ast.Module, errors: list[NmError]) -> FlatModel:
             else:
                 exps[d.name] = d
         else:
-            declare(d.name, d.pos, d)
-
-    _check_fn_recursion(fns, errors)
-    inliner = _Inliner(fns, errors)
-    for name, decl in list(flat.symbols.items()):
-        flat.symbols[name] = _map_decl(decl, inliner)
-    flat.derivatives = {k: replace(v, value=inliner(v.value)) for k, v in flat.derivatives.items()}
-    flat.outputs = [_map_decl(o, inliner) if o.value is not None else o for o in flat.outputs]
+            body.append(d)
+    flat.sources = {k: v for k, v in lib.sources.items()}
+    _check_fn_recursion(lib.fns, errors)
+    inline = _Inliner(lib.fns, errors)
+    for c in lib.consts.values():  # library consts are global, under their own names
+        flat.symbols[c.name] = replace(c, value=inline(c.value))
+    _Flattener(flat, lib, inline, errors).body(body, "", {}, [], [])
     for e in exps.values():
         merged = _merge_variant(e, exps, errors)
         if merged is not None:
-            body = [replace(s, value=inliner(s.value)) if s.value is not None else s
-                    for s in merged.body]
-            flat.experiments.append(replace(merged, body=body))
+            stmts = [replace(s, value=inline(s.value)) if s.value is not None else s
+                     for s in merged.body]
+            flat.experiments.append(replace(merged, body=stmts))
     return flat
 
 
-def _map_decl(decl, f):
-    """The declaration with f applied to each of its expressions."""
-    changes = {}
-    for attr in ("value", "default", "initial"):
-        v = getattr(decl, attr, None)
-        if isinstance(v, ast.Expr):
-            changes[attr] = f(v)
-    if getattr(decl, "bounds", None):
-        changes["bounds"] = (f(decl.bounds[0]), f(decl.bounds[1]))
-    return replace(decl, **changes)
+class _Flattener:
+    """Expands instances into flat, prefixed declarations."""
+
+    def __init__(self, flat, lib, inline, errors):
+        self.flat, self.lib, self.inline, self.errors = flat, lib, inline, errors
+        self.connections: list = []  # (flat target, expr, pos, what)
+
+    def declare(self, name, decl, generated=False):
+        if not generated and name.split(".")[-1] in RESERVED:
+            self.errors.append(ShadowsBuiltin(decl.pos, f"'{name.split('.')[-1]}' is a built-in "
+                                              "name and cannot be redeclared"))
+            return
+        prev = self.flat.symbols.get(name)
+        if prev is not None:
+            self.errors.append(DuplicateName(decl.pos, f"'{name.split('.')[-1]}' is already "
+                                             f"declared at {prev.pos}"))
+            return
+        self.flat.symbols[name] = decl
+
+    def body(self, decls, prefix, overrides, header_params, stack):
+        """Flatten one component body (or the model's top level, prefix '')."""
+        local = {}
+        for d in list(header_params) + list(decls):
+            name = getattr(d, "name", None)
+            if isinstance(d, ast.Pathway):
+                local[d.name] = "pathway"
+            elif isinstance(d, ast.Instance):
+                local[d.name] = "instance"
+            elif isinstance(d, (ast.Derivative, ast.Connect)) or name is None:
+                continue
+            elif isinstance(d, ast.Output) and d.value is None:
+                continue
+            else:
+                local[name] = "let" if isinstance(d, ast.Output) else kind_of(d)
+
+        def resolve_name(name, pos):
+            head = name.split(".")[0]
+            if head in local:
+                return prefix + name
+            if name in self.lib.consts or name in ("t", "pi", "s"):
+                return name
+            self.errors.append(UnknownName(pos, f"unknown name '{name}'"
+                                           + did_you_mean(name, list(local) + list(self.lib.consts))))
+            self.flat.reported.add(pos)
+            return name
+
+        def rename(expr):
+            def node(n):
+                if isinstance(n, ast.Ref):
+                    return replace(n, name=resolve_name(n.name, n.pos))
+                return n
+            return map_expr(mark_laplace(self.inline(expr)), node) if expr is not None else None
+
+        args = dict(overrides)
+        for d in list(header_params) + list(decls):
+            full = prefix + d.name if hasattr(d, "name") and isinstance(d.name, str) else None
+            if isinstance(d, ast.Param):
+                value = args.pop(d.name)[0] if d.name in args else rename(d.value)
+                bounds = tuple(rename(b) for b in d.bounds) if d.bounds else None
+                self.declare(full, replace(d, name=full, value=value, bounds=bounds))
+            elif isinstance(d, ast.Const):
+                self.declare(full, replace(d, name=full, value=rename(d.value)))
+            elif isinstance(d, ast.Input):
+                default = rename(d.default)
+                if prefix:
+                    port = Port(full, d.pos, d.unit)
+                    self.flat.ports[full] = port
+                    self.declare(full, ast.Let(d.pos, full, d.unit, default))
+                else:
+                    self.declare(full, replace(d, name=full, default=default))
+            elif isinstance(d, ast.State):
+                self.declare(full, replace(d, name=full, initial=rename(d.initial)))
+            elif isinstance(d, ast.Let):
+                self.declare(full, replace(d, name=full, value=rename(d.value)))
+            elif isinstance(d, ast.Output):
+                if d.value is not None:  # an output with its own expression is a let
+                    self.declare(full, ast.Let(d.pos, full, None, rename(d.value)))
+                    self.flat.output_lets.add(full)
+                elif d.name.split(".")[0] not in local:
+                    self.errors.append(UnknownName(d.pos, f"unknown name '{d.name}'"
+                                                   + did_you_mean(d.name, local)))
+                    continue
+                if not prefix:  # the model's own outputs are what it records by default
+                    self.flat.outputs.append(replace(d, name=full, value=None))
+            elif isinstance(d, ast.Derivative):
+                name = prefix + d.name
+                if d.name.split(".")[0] not in local:
+                    self.errors.append(UnknownName(d.name_pos, f"derivative of unknown state '{d.name}'"
+                                                   + did_you_mean(d.name, [n for n, k in local.items()
+                                                                           if k == "state"])))
+                elif name in self.flat.derivatives:
+                    self.errors.append(DuplicateName(d.name_pos, f"the derivative of '{d.name}' is "
+                                                     f"already given at {self.flat.derivatives[name].pos}"))
+                else:
+                    self.flat.derivatives[name] = replace(d, name=name, value=rename(d.value))
+            elif isinstance(d, ast.Instance):
+                self.instance(d, prefix, rename, stack)
+            elif isinstance(d, ast.Connect):
+                self.connect(prefix + d.target, d.pos, rename(d.value), "connection")
+            elif isinstance(d, ast.Pathway):
+                self.pathway(d, prefix, rename, resolve_name)
+        for name, (_, pos) in args.items():
+            self.errors.append(ArgumentError(pos, f"{stack[-1] if stack else 'the model'} has no "
+                                             f"param '{name}'"))
+        if not prefix:
+            self.finish_ports()
+
+    def instance(self, d, prefix, rename, stack):
+        comp = self.lib.components.get(d.component)
+        if comp is None:
+            self.errors.append(UnknownName(d.component_pos, f"unknown component '{d.component}'"
+                                           + did_you_mean(d.component, self.lib.components)))
+            return
+        if comp.name in stack:
+            self.errors.append(DependencyCycle(d.component_pos, "components contain each other: "
+                                               + " -> ".join(stack + [comp.name])))
+            return
+        args = {}
+        for name, value, pos in d.args:
+            if name in args:
+                self.errors.append(DuplicateName(pos, f"'{name}' is given twice"))
+            args[name] = (rename(value), pos)
+        self.body(comp.body, prefix + d.name + ".", args, comp.params, stack + [comp.name])
+
+    def connect(self, target, pos, value, what):
+        self.connections.append((target, value, pos, what))
+
+    def pathway(self, d, prefix, rename, resolve_name):
+        gain_name, delay_name = f"{prefix}{d.name}.gain", f"{prefix}{d.name}.delay"
+        gain = rename(d.gain) if d.gain is not None else ast.Num(d.pos, 1.0, DIMENSIONLESS, "1")
+        delay = rename(d.delay) if d.delay is not None else ast.Num(d.pos, 0.0, TIME, "0 s")
+        self.declare(gain_name, ast.Param(d.pos, gain_name, gain, None, None,
+                                          f"gain of pathway {d.name}"), generated=True)
+        self.declare(delay_name, ast.Param(d.pos, delay_name, delay, None, None,
+                                           f"delay of pathway {d.name}"), generated=True)
+        source = ast.Ref(d.source_pos, resolve_name(d.source, d.source_pos))
+        value = ast.BinOp(d.pos, "*", ast.Ref(d.pos, gain_name),
+                          ast.Call(d.pos, "delay", (source, ast.Ref(d.pos, delay_name))))
+        self.connect(prefix + d.target, d.target_pos, value, f"pathway {d.name}")
+
+    def finish_ports(self):
+        """Each port's value is the sum of what is connected into it."""
+        for target, value, pos, what in self.connections:
+            port = self.flat.ports.get(target)
+            if port is None:
+                decl = self.flat.symbols.get(target)
+                if decl is None:
+                    self.errors.append(UnknownName(pos, f"unknown port '{target}'" + did_you_mean(
+                        target, self.flat.ports)))
+                elif isinstance(decl, ast.Input):
+                    self.errors.append(TypeMismatch(pos, f"'{target}' is an external input; "
+                                                    "experiments bind it, connections go into "
+                                                    "the input ports of instances"))
+                else:
+                    self.errors.append(TypeMismatch(pos, f"'{target}' is {_article(kind_of(decl))} "
+                                                    f"{kind_of(decl)}, not an input port; connect "
+                                                    "into an input of an instance"))
+                continue
+            port.connections.append((value, pos, what))
+        for name, port in self.flat.ports.items():
+            let = self.flat.symbols[name]
+            if port.connections:
+                total = port.connections[0][0]
+                for v, p, _ in port.connections[1:]:
+                    total = ast.BinOp(p, "+", total, v)
+                self.flat.symbols[name] = replace(let, value=total)
+            elif let.value is None:
+                self.errors.append(MissingDerivative(port.pos, f"input '{name}' is not connected "
+                                                     "and has no default; connect into it or give "
+                                                     "it a default"))
+                self.flat.symbols[name] = replace(let, value=ast.Num(port.pos, 0.0, DIMENSIONLESS, "0"))
+
+
+def _article(word: str) -> str:
+    return "an" if word[0] in "aeiou" else "a"
 
 
 def _merge_variant(e: ast.Experiment, exps: dict, errors: list) -> ast.Experiment | None:

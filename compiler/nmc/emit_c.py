@@ -19,9 +19,8 @@ from .elaborate import walk
 from .ir import IRModel, Quantity, TableRef
 from .units import PREFIXES, SYMBOLS
 
-_PREFIX = {"param": "P_", "state": "S_", "input": "U_", "let": "V_", "output": "O_"}
-_KIND = {"state": "NM_SIGNAL_STATE", "input": "NM_SIGNAL_INPUT", "let": "NM_SIGNAL_LET",
-         "output": "NM_SIGNAL_OUTPUT"}
+_PREFIX = {"param": "P_", "state": "S_", "input": "U_", "let": "V_"}
+_KIND = {"state": "NM_SIGNAL_STATE", "input": "NM_SIGNAL_INPUT", "let": "NM_SIGNAL_LET"}
 _CMP = {"<": "<", "<=": "<=", ">": ">", ">=": ">=", "==": "==", "!=": "!="}
 
 
@@ -85,7 +84,7 @@ class Emitter:
         return c_string(f"{Path(q.pos.file).name}:{q.pos.line}")
 
     def kind(self, q: Quantity) -> str:
-        return _KIND[q.kind]
+        return "NM_SIGNAL_OUTPUT" if q.output else _KIND[q.kind]
 
     def signal_indices(self, names) -> list:
         return [self.signal_index[n] for n in names]
@@ -110,8 +109,7 @@ class Emitter:
             return "t"
         if e.name == "pi":
             return c_number(math.pi)
-        q = self.by_name[e.name]
-        return self.name(q) if q.kind != "output" else self.expr(q.value)
+        return self.name(self.by_name[e.name])
 
     def _Neg(self, e):
         return f"(-{self.expr(e.operand)})"
@@ -176,7 +174,7 @@ class Emitter:
         lines = []
         for q in self.ir.states:
             lines += self.breaks(q.deriv)
-        for q in self.ir.lets + self.ir.outputs:
+        for q in self.ir.lets:
             lines += self.breaks(q.value)
         return list(dict.fromkeys(lines))
 

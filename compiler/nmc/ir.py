@@ -17,6 +17,7 @@ from .check import Dims, dependency_graph, is_bare_number
 from .diagnostics import DependencyCycle, FileError, NmError, NotConstant, SourcePos
 from .elaborate import FlatModel, find_cycles, kind_of, map_expr, walk
 from .evaluate import NotConstantError, evaluate
+from .transfer import proper, realise
 from .units import DIMENSIONLESS, Dim, parse_unit
 
 DEFAULT_DURATION = 1.0  # s, for a model without experiments
@@ -47,6 +48,7 @@ class Delay:
     history: ast.Expr | None  # value for t - T < 0, a function of t; None: x at t = 0
     text: str             # as written, for the audit and runtime messages
     time_text: str        # T as written
+    scale: float = 1.0    # typical magnitude of x (scales a Padé state's atol)
     lets: list = field(default_factory=list)  # names of the lets x needs, in order
     inner: list = field(default_factory=list)  # delays evaluated within x (nesting)
 
@@ -73,6 +75,8 @@ class Quantity:
     lo: float = -math.inf
     hi: float = math.inf
     doc: str = ""
+    output: bool = False            # a let declared as `output NAME = EXPR`
+    scale: float = 1.0              # typical magnitude (SI) of a state: scales its atol
 
 
 @dataclass
@@ -95,7 +99,6 @@ class IRModel:
     states: list = field(default_factory=list)
     inputs: list = field(default_factory=list)
     lets: list = field(default_factory=list)     # dependency order
-    outputs: list = field(default_factory=list)  # output quantities with their own expression
     declared_outputs: list = field(default_factory=list)  # signal names
     experiments: list = field(default_factory=list)
     tables: list = field(default_factory=list)
@@ -103,8 +106,8 @@ class IRModel:
 
     @property
     def signals(self) -> list:
-        """States, inputs, lets, outputs: the order of nm_model.signals."""
-        return self.states + self.inputs + self.lets + self.outputs
+        """States, inputs, lets: the order of nm_model.signals."""
+        return self.states + self.inputs + self.lets
 
 
 def _topological(graph: dict) -> list:
@@ -159,26 +162,37 @@ def lower(flat: FlatModel, errors: list[NmError]) -> IRModel:
         d = flat.symbols[name]
         consts[name] = _const(d.value, consts, errors) * (declared_scale(d) if is_bare_number(d.value) else 1.0)
     tables: dict[tuple, int] = {}
+    magnitude = _Magnitudes(flat, consts)
+    tf_count: dict[str, int] = {}
 
-    def fold(expr):
-        """Consts become numbers; tables are loaded."""
+    def fold(expr, owner=""):
+        """Consts become numbers; tables are loaded; delays registered; each
+        tf() becomes states named after the owner's instance (mn.tf1.x2)."""
+        info = {n.pos: (dims.expr(n.args[1]), magnitude.of(n.args[1]))
+                for n in walk(expr) if isinstance(n, ast.Call) and n.func == "tf"}
+
         def node(n):
             if isinstance(n, ast.Ref) and n.name in consts:
                 return ast.Num(n.pos, consts[n.name], dims.of_symbol(n.name), str(consts[n.name]))
             if isinstance(n, ast.Call) and n.func == "table":
                 return _table(n, flat.file, ir, tables, errors)
             if isinstance(n, ast.Call) and n.func == "delay" and len(n.args) == 2:
-                return _delay(n, flat.text, ir, errors)
+                return _delay(n, flat.text, ir, errors, magnitude.of(n.args[0]))
+            if isinstance(n, ast.Call) and n.func == "tf":
+                prefix = owner.rsplit(".", 1)[0] + "." if "." in owner else ""
+                tf_count[prefix] = tf_count.get(prefix, 0) + 1
+                u_dim, u_mag = info.get(n.pos, (DIMENSIONLESS, 1.0))
+                return _realise_tf(n, f"{prefix}tf{tf_count[prefix]}", u_dim, u_mag, ir)
             return n
         return map_expr(expr, node)
 
-    def value(decl, expr):
+    def value(decl, expr, owner):
         """A declaration's value; a bare number is in the declared unit."""
         if is_bare_number(expr):
             scale = declared_scale(decl)
             if scale != 1.0:
                 return ast.Num(expr.pos, _const(expr, {}, errors) * scale, DIMENSIONLESS, "")
-        return fold(expr)
+        return fold(expr, owner)
 
     def quantity(name, kind, expr_value):
         d = flat.symbols[name]
@@ -188,7 +202,7 @@ def lower(flat: FlatModel, errors: list[NmError]) -> IRModel:
 
     for name in _topological(dependency_graph(flat, "param")):
         d = flat.symbols[name]
-        q = quantity(name, "param", value(d, d.value))
+        q = quantity(name, "param", value(d, d.value, name))
         if d.bounds:
             scale = declared_scale(d)
             lo, hi = (_const(b, consts, errors) * (scale if is_bare_number(b) else 1.0) for b in d.bounds)
@@ -199,28 +213,97 @@ def lower(flat: FlatModel, errors: list[NmError]) -> IRModel:
     for name, d in flat.symbols.items():
         k = kind_of(d)
         if k == "state":
-            q = quantity(name, "state", value(d, d.initial))
-            q.deriv = fold(flat.derivatives[name].value)
+            q = quantity(name, "state", value(d, d.initial, name))
+            q.deriv = fold(flat.derivatives[name].value, name)
+            q.scale = magnitude.of_symbol(name)
             ir.states.append(q)
         elif k == "input":
-            default = value(d, d.default) if d.default is not None else ast.Num(d.pos, 0.0, DIMENSIONLESS, "0")
+            default = value(d, d.default, name) if d.default is not None else \
+                ast.Num(d.pos, 0.0, DIMENSIONLESS, "0")
             ir.inputs.append(quantity(name, "input", default))
     for name in _topological(dependency_graph(flat, "let")):
         d = flat.symbols[name]
-        ir.lets.append(quantity(name, "let", value(d, d.value)))
+        q = quantity(name, "let", value(d, d.value, name))
+        q.output = name in flat.output_lets
+        ir.lets.append(q)
     for o in flat.outputs:
-        if o.value is not None:
-            ir.outputs.append(quantity(o.name, "output", fold(o.value)))
-            ir.declared_outputs.append(o.name)
-        elif o.name not in ir.declared_outputs:
+        if o.name not in ir.declared_outputs:
             ir.declared_outputs.append(o.name)
     for e in flat.experiments:
-        ir.experiments.append(_experiment(e, flat, consts, value, fold, errors))
+        ir.experiments.append(_experiment(e, flat, consts, lambda d, x: value(d, x, ""), fold, errors))
     _slice_lets(ir, errors)
     return ir
 
 
-def _delay(call, text, ir, errors):
+class _Magnitudes:
+    """Typical magnitudes (SI) of quantities, from their declared units and
+    values: 6.5 nA is 6.5e-9. They scale each state's absolute tolerance, so
+    that atol means the same in nA as in N."""
+
+    def __init__(self, flat, consts):
+        self.flat, self.consts, self.memo = flat, consts, {}
+
+    def of_symbol(self, name: str) -> float:
+        if name in self.memo:
+            return self.memo[name]
+        self.memo[name] = 1.0  # cycles (reported elsewhere) stop here
+        d = self.flat.symbols.get(name)
+        if d is None:
+            return 1.0
+        ann = getattr(d, "unit", None)
+        value = getattr(d, "initial", None) or getattr(d, "value", None) or getattr(d, "default", None)
+        if ann is not None and ann.dim != DIMENSIONLESS:
+            m = ann.scale
+        elif value is not None:
+            m = self.of(value)
+        else:
+            m = 1.0
+        self.memo[name] = m if m > 0 and math.isfinite(m) else 1.0
+        return self.memo[name]
+
+    def of(self, e) -> float:
+        if isinstance(e, ast.Num):
+            if e.value != 0:
+                return abs(e.value)
+            return parse_unit(e.text.split(" ", 1)[1])[0] if " " in e.text else 1.0
+        if isinstance(e, ast.Ref):
+            return abs(self.consts[e.name]) or 1.0 if e.name in self.consts else self.of_symbol(e.name)
+        if isinstance(e, ast.Neg):
+            return self.of(e.operand)
+        if isinstance(e, ast.BinOp):
+            a, b = self.of(e.left), self.of(e.right)
+            return {"+": max(a, b), "-": max(a, b), "*": a * b, "/": a / b if b else a}.get(e.op, a)
+        if isinstance(e, ast.If):
+            return max(self.of(e.then), self.of(e.other))
+        if isinstance(e, ast.Call) and e.args:
+            amp = {"step": 1, "pulse": 2, "ramp": 3, "sine": 1, "tf": 1}.get(e.func, 0)
+            if e.func in ("exp", "log", "sin", "cos", "tan", "tanh", "sign", "atan2", "table"):
+                return 1.0
+            return self.of(e.args[min(amp, len(e.args) - 1)])
+        return 1.0
+
+
+def _realise_tf(call, name, u_dim, u_mag, ir):
+    """tf(N/D, u) -> the output expression; its states join ir.states."""
+    num, den = proper(call)
+    n = len(den) - 1
+    u = call.args[1]
+    if n == 0:
+        return ast.BinOp(call.pos, "*", ast.BinOp(call.pos, "/", num[0], den[0]), u)
+    refs = [ast.Ref(call.pos, f"{name}.x{j + 1}") for j in range(n)]
+    r = realise(num, den, u, refs, call.pos)
+    a0 = den[0].value if isinstance(den[0], ast.Num) and den[0].value else 1.0
+    dim = u_dim / den[0].dim if isinstance(u_dim, Dim) and isinstance(den[0], ast.Num) else DIMENSIONLESS
+    for j in range(n):
+        q = Quantity(f"{name}.x{j + 1}", call.pos, "state", dim, dim.unit_text(),
+                     ast.Num(call.pos, 0.0, DIMENSIONLESS, "0"), r.derivs[j],
+                     doc=f"state {j + 1} of a transfer function")
+        q.scale = abs(u_mag / a0) if u_mag else 1.0
+        ir.states.append(q)
+    return r.output
+
+
+def _delay(call, text, ir, errors, magnitude=1.0):
     """Register delay(x, T[, history]); a constant zero delay is x itself."""
     source, time = call.args
     history = next((v for k, v, _ in call.kwargs if k == "history"), None)
@@ -234,8 +317,11 @@ def _delay(call, text, ir, errors):
         errors.append(NotConstant(time.pos, f"a delay cannot be negative (this is {constant:g} s)"))
     if constant == 0:
         return source
-    d = Delay(len(ir.delays), call.pos, source, time, history, _quote(text, call.pos),
-              _quote(text, time.pos))
+    quoted = _quote(text, call.pos)
+    if not quoted.startswith("delay"):  # made by a pathway: its position is the pathway's name
+        quoted = f"pathway {quoted}"
+    d = Delay(len(ir.delays), call.pos, source, time, history, quoted,
+              _quote(text, time.pos), magnitude)
     ir.delays.append(d)
     return DelayRef(call.pos, d.index)
 

@@ -74,6 +74,13 @@ def _expected(names) -> str:
     return ", ".join(words)
 
 
+class _HeaderParam:
+    """A param from a component's header, before it joins the component."""
+
+    def __init__(self, param):
+        self.param = param
+
+
 class _Build(Transformer):
     """lark tree -> ast nodes."""
 
@@ -261,6 +268,60 @@ class _Build(Transformer):
     @v_args(meta=True)
     def record_stmt(self, meta, items):
         return ast.ExpStmt(self._pos(meta), "record", names=[(r.name, r.pos) for r in items])
+
+    @v_args(meta=True)
+    def use_decl(self, meta, items):
+        (target,) = items
+        if isinstance(target, ast.Ref):
+            return ast.Use(target.pos, target.name, False)
+        return ast.Use(self._tpos(target), str(target)[1:-1], True)
+
+    @v_args(meta=True)
+    def comp_param(self, meta, items):
+        name, value, unit, bounds, doc = items
+        return _HeaderParam(ast.Param(self._tpos(name), str(name), value, unit, bounds,
+                                      self._doc(doc)))
+
+    @v_args(meta=True)
+    def component_decl(self, meta, items):
+        name, *rest = items
+        header, body = [], []
+        for x in rest:
+            if isinstance(x, _HeaderParam):
+                header.append(x.param)
+            elif isinstance(x, list):  # an output line declares several
+                body.extend(x)
+            elif x is not None:
+                body.append(x)
+        return ast.Component(self._tpos(name), str(name), header, body)
+
+    @v_args(meta=True)
+    def instance_decl(self, meta, items):
+        name, comp, *args = items
+        return ast.Instance(self._tpos(name), str(name), str(comp), self._tpos(comp),
+                            [a for a in args if a is not None])
+
+    @v_args(meta=True)
+    def inst_arg(self, meta, items):
+        name, value = items
+        return (str(name), value, self._tpos(name))
+
+    @v_args(meta=True)
+    def connect_decl(self, meta, items):
+        ref, value = items
+        return ast.Connect(ref.pos, ref.name, value)
+
+    def pathway_gain(self, items):
+        return ("gain", items[0])
+
+    def pathway_delay(self, items):
+        return ("delay", items[0])
+
+    @v_args(meta=True)
+    def pathway_decl(self, meta, items):
+        name, src, dst, gain, delay = items
+        return ast.Pathway(self._tpos(name), str(name), src.name, src.pos, dst.name, dst.pos,
+                           gain[1] if gain else None, delay[1] if delay else None)
 
     @v_args(meta=True)
     def header(self, meta, items):

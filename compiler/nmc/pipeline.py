@@ -23,10 +23,10 @@ def front_end(text: str, file: str) -> IRModel:
     flat = elaborate(module, errors)
     check(flat, errors)
     if errors:
-        raise NmErrors(errors)
+        raise NmErrors(errors, flat.sources)
     ir = lower(flat, errors)
     if errors:
-        raise NmErrors(errors)
+        raise NmErrors(errors, flat.sources)
     return ir
 
 

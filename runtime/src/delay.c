@@ -465,6 +465,13 @@ double nm__delays_next_break(const nm_delay_line *L, const nm_model *m, const nm
     return best;
 }
 
+double nm__delays_state_scale(const nm_delay_line *L, int k)
+{
+    if (L == NULL || L->order <= 0)
+        return 1.0;
+    return L->model->delays[k / L->order].scale;
+}
+
 int nm__delays_count(const nm_delay_line *L)
 {
     return L != NULL ? L->count : 0;

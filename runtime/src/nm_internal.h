@@ -111,6 +111,8 @@ void nm__delays_start(nm_delay_line *L, const nm_eval *ev, const double *x0, dou
  * writes d^k x/dt^k (t) / k! for k = 0..q at stride n_state. Steps older than
  * t_oldest_needed minus the longest delay are dropped. NULL: out of memory. */
 double *nm__delays_new_step(nm_delay_line *L, double t, int q, double t_oldest_needed);
+/* Typical magnitude of Padé state k (that of its delay's quantity). */
+double nm__delays_state_scale(const nm_delay_line *L, int k);
 /* Steps held now (the ring buffer's fill). */
 int nm__delays_count(const nm_delay_line *L);
 /* Before each evaluation at a new (t, y): y is the full solver state. */

@@ -305,7 +305,17 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
         return st;
     if ((st = sun_check(r, CVodeSetUserData(r->cvode, r), "CVodeSetUserData")))
         return st;
-    if ((st = sun_check(r, CVodeSStolerances(r->cvode, rtol, atol), "CVodeSStolerances")))
+    /* Absolute tolerances per state, scaled by each one's typical magnitude. */
+    double *abs_tol = N_VGetArrayPointer(r->ewt);
+    for (int i = 0; i < r->n_solve; i++) {
+        double scale = 1.0;
+        if (i < m->n_state && m->state_scale != NULL)
+            scale = m->state_scale[i];
+        else if (i >= m->n_state)
+            scale = nm__delays_state_scale(r->delays, i - m->n_state);
+        abs_tol[i] = atol * (scale > 0.0 && isfinite(scale) ? scale : 1.0);
+    }
+    if ((st = sun_check(r, CVodeSVtolerances(r->cvode, rtol, r->ewt), "CVodeSVtolerances")))
         return st;
     if ((st = sun_check(r, CVodeSetLinearSolver(r->cvode, r->LS, r->A), "CVodeSetLinearSolver")))
         return st;

@@ -25,3 +25,14 @@ def first_error():
         assert errs, "expected a diagnostic, the model compiled"
         return errs[0].splitlines()[0]
     return get
+
+
+# CI runs the property tests on a fixed set of examples (reproducible);
+# elsewhere each run explores new ones.
+import os  # noqa: E402
+
+from hypothesis import settings  # noqa: E402
+
+settings.register_profile("ci", derandomize=True)
+if os.environ.get("CI"):
+    settings.load_profile("ci")

@@ -122,6 +122,7 @@ typedef struct nm_delay_info {
     int has_history;         /* 1: delay_history gives x before t = 0; 0: x(0) */
     int n_inner;             /* delays evaluated within x (x = f(delay(y, T2))) */
     const int *inner;        /* their indices; the nesting has no cycles */
+    double scale;            /* typical magnitude of x (SI): scales a Padé state's atol */
 } nm_delay_info;
 
 /** The model, filled in by generated code. Signals: states, inputs, lets, outputs. */
@@ -134,6 +135,10 @@ typedef struct nm_model {
     const nm_signal_info *signals;
     const int *outputs;      /* n_output indices into signals: the declared outputs */
     const nm_experiment *experiments;
+    /** Typical magnitude of each state (SI, from its declared unit), or NULL
+     * for all 1: a state's absolute tolerance is atol times its scale, so
+     * --atol means the same for a current in nA as for a force in N. */
+    const double *state_scale;
     int n_unit_symbol;
     const nm_unit_symbol *unit_symbols;
     int n_unit_prefix;

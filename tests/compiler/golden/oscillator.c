@@ -12,6 +12,7 @@
 #define U_force (u[0])
 #define V_spring (v[0])
 #define V_damper (v[1])
+#define V_energy (v[2])
 
 static inline double nm_sign_(double x) { return (double)((x > 0) - (x < 0)); }
 static inline double nm_clamp_(double x, double lo, double hi) { return fmin(fmax(x, lo), hi); }
@@ -49,6 +50,7 @@ static void lets_at(const nm_eval *ev, double t, const double *x, const double *
     (void)v;
     V_spring = ((-P_k) * S_x);
     V_damper = ((-P_c) * S_v);
+    V_energy = (((0.5 * P_mass) * pow(S_v, 2.0)) + ((0.5 * P_k) * pow(S_x, 2.0)));
 }
 
 static void initial(const nm_eval *ev, double *x0)
@@ -62,7 +64,7 @@ static void initial(const nm_eval *ev, double *x0)
 static int rhs(const nm_eval *ev, double t, const double *x, double *dx)
 {
     const double *p = ev->p;
-    double u[1], v[2];
+    double u[1], v[3];
     (void)p;
     inputs_at(ev, t, u);
     lets_at(ev, t, x, u, v);
@@ -74,7 +76,7 @@ static int rhs(const nm_eval *ev, double t, const double *x, double *dx)
 static void signals_at(const nm_eval *ev, double t, const double *x, double *y)
 {
     const double *p = ev->p;
-    double u[1], v[2];
+    double u[1], v[3];
     (void)p;
     inputs_at(ev, t, u);
     lets_at(ev, t, x, u, v);
@@ -83,7 +85,7 @@ static void signals_at(const nm_eval *ev, double t, const double *x, double *y)
     y[2] = U_force;
     y[3] = V_spring;
     y[4] = V_damper;
-    y[5] = (((0.5 * P_mass) * pow(S_v, 2.0)) + ((0.5 * P_k) * pow(S_x, 2.0)));
+    y[5] = V_energy;
 }
 
 static double next_break(const nm_eval *ev, double t)
@@ -117,6 +119,9 @@ static const nm_signal_info signals[] = {
     { "damper", "N", NM_SIGNAL_LET, "oscillator.nm:16" },
     { "energy", "N*m", NM_SIGNAL_OUTPUT, "oscillator.nm:22" },
 };
+
+/* Typical magnitude of each state (SI): its absolute tolerance is atol times this. */
+static const double state_scale[] = { 1.0, 1.0 };
 
 static const int outputs[] = { 0, 1, 5 };
 
@@ -187,6 +192,7 @@ const nm_model NM_MODEL = {
     .param_defaults = param_defaults,
     .initial = initial,
     .rhs = rhs,
+    .state_scale = state_scale,
     .signals_at = signals_at,
     .next_break = next_break,
 };
