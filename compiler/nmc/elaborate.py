@@ -105,7 +105,7 @@ class _Library:
         except OSError as e:
             self.errors.append(FileError(u.pos, f"cannot read '{u.target}' ({path}): {e.strerror}"))
             return
-        name = str(path) if u.is_path else f"{u.target}.nm"
+        name = str(path) if u.is_path else "/".join(u.target.split(".")) + ".nm"
         self.sources[key] = text
         try:
             module = parse(text, name)

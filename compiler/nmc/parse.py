@@ -6,6 +6,7 @@ in the user's words, never lark's token names.
 """
 from __future__ import annotations
 
+import re
 from functools import lru_cache
 from pathlib import Path
 
@@ -30,9 +31,14 @@ _TOKEN_WORDS = {
 
 
 class _ParenNewlines:
-    """Post-lexer: a newline inside ( ) or [ ] continues the statement."""
+    """Post-lexer: a newline inside ( ) or [ ] continues the statement, and so
+    does one before a line that starts with an operator, `then`, `else`,
+    `and` or `or` (no statement starts with those). ``text`` is the source
+    being parsed (the contextual lexer cannot look ahead a token safely)."""
 
     always_accept = ()
+    text = ""
+    _CONTINUES = re.compile(r"(?:[ \t]*(?:#[^\n]*)?\n)*[ \t]*(?:(?:then|else|and|or)\b|[-+*/^<>=!])")
 
     def process(self, stream):
         depth = 0
@@ -41,7 +47,7 @@ class _ParenNewlines:
                 depth += 1
             elif tok.type in ("RPAR", "RSQB"):
                 depth = max(0, depth - 1)
-            elif tok.type == "_NL" and depth:
+            elif tok.type == "_NL" and (depth or self._CONTINUES.match(self.text, tok.end_pos)):
                 continue
             yield tok
 
@@ -334,8 +340,10 @@ class _Build(Transformer):
 
 def parse(text: str, file: str = "<input>") -> ast.Module:
     """Parse one model file. Raises ``NmSyntaxError`` with a position."""
+    parser = _parser()
+    parser.options.postlex.text = text
     try:
-        tree = _parser().parse(text)
+        tree = parser.parse(text)
     except lark.UnexpectedToken as e:
         tok = e.token
         pos = SourcePos(file, tok.line or 1, tok.column or 1,

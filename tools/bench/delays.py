@@ -349,6 +349,16 @@ def nm_counts(exe, m, rtol, atol, shim):
     return None
 
 
+def spawn_cost(repeats):
+    """Starting any process from this Python (/bin/true): part of nm's time."""
+    best = math.inf
+    for _ in range(max(repeats, 3)):
+        t0 = time.perf_counter()
+        subprocess.run(["true"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
 def nm_empty_run(exe, m, repeats):
     """The simulator's fixed cost: process start-up and one tiny step."""
     best = math.inf
@@ -481,7 +491,8 @@ def machine(nm_src):
             return "?"
     commit = cmd("git", "-C", str(REPO), "rev-parse", "--short", "HEAD")
     if nm_src:
-        commit += f" (compiler from {nm_src}, libnmrt from {BUILD})"
+        commit += (f" checkout; the simulators built with the compiler of `--nm-src {nm_src}` "
+                   f"and libnmrt from `{BUILD}`")
     elif cmd("git", "-C", str(REPO), "status", "--porcelain", "--untracked-files=no"):
         commit += " + uncommitted changes"
     sundials = cmd("dpkg-query", "-W", "-f", "${Version}", "libsundials-dev") or "?"
@@ -499,9 +510,10 @@ def bench(args):
     OUT.mkdir(parents=True, exist_ok=True)
     rtols = [float(x) for x in args.rtols.split(",")] if args.rtols else (
         QUICK_RTOLS if args.quick else FULL_RTOLS)
-    repeats = args.repeats or (1 if args.quick else 5)
+    repeats = args.repeats or (1 if args.quick else 7)
     shim = build_shim()
-    results = dict(machine=machine(args.nm_src), repeats=repeats, rtols=list(rtols), models=[])
+    results = dict(machine=machine(args.nm_src), repeats=repeats, rtols=list(rtols), models=[],
+                   spawn=spawn_cost(repeats))
     selected = [m for m in MODELS if not args.models or m["key"] in args.models.split(",")]
     for m in selected:
         print(f"== {m['key']}", flush=True)
@@ -515,11 +527,14 @@ def bench(args):
         print(f"   reference {ref_time:.1f} s (check {ref_check}), nm build {build_time:.2f} s, "
               f"JiTCDDE compile {jit.compile_time:.2f} s, nm empty run {empty * 1e3:.2f} ms",
               flush=True)
-        runs = []
-        for rtol in rtols:
-            atol = rtol * m["atol_scale"]
-            row = dict(rtol=rtol, atol=atol, nm=dict(time=math.inf), jit=dict(time=math.inf))
-            for rep in range(repeats):
+        # Each repeat sweeps every tolerance, both tools side by side (their
+        # order alternating), so a burst of load on the machine spoils one
+        # sweep rather than every repeat of one point.
+        runs = [dict(rtol=rtol, atol=rtol * m["atol_scale"], nm=dict(time=math.inf),
+                     jit=dict(time=math.inf)) for rtol in rtols]
+        for rep in range(repeats):
+            for row in runs:
+                rtol, atol = row["rtol"], row["atol"]
                 order = ("nm", "jit") if rep % 2 == 0 else ("jit", "nm")
                 for tool in order:
                     if tool == "nm":
@@ -537,9 +552,9 @@ def bench(args):
                     if err is not None:
                         r["failed"] = err
                     r["time"] = min(r["time"], dt)
-            row["nm"]["counts"] = nm_counts(exe, m, rtol, atol, shim)
-            runs.append(row)
-            print(f"   rtol {rtol:.0e}: nm {fmt_time(row['nm'])} err {fmt_err(row['nm'])} | "
+        for row in runs:
+            row["nm"]["counts"] = nm_counts(exe, m, row["rtol"], row["atol"], shim)
+            print(f"   rtol {row['rtol']:.0e}: nm {fmt_time(row['nm'])} err {fmt_err(row['nm'])} | "
                   f"JiTCDDE {fmt_time(row['jit'])} err {fmt_err(row['jit'])}", flush=True)
         # Where the time goes, at the middle tolerance: the same runs with 11
         # output samples instead of the full grid.
@@ -663,7 +678,9 @@ def markdown(res):
     L.append("")
     L.append("`reference check`: the largest relative difference between the reference and the "
              "same method of steps with the other scipy method; errors below it are not "
-             "resolved.")
+             "resolved. `nm empty run`: the simulator with `--t-end 1e-6`; of it, "
+             f"{res['spawn'] * 1e3:.2f} ms is the cost of starting any process from the "
+             "benchmark's Python (`true`).")
     L.append("")
     L.append("### Where the time goes")
     L.append("")
@@ -721,7 +738,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true",
                     help="smoke run: two tolerances, one repeat, no reference cross-check")
-    ap.add_argument("--repeats", type=int, default=0, help="repeats per run (default 5; quick 1)")
+    ap.add_argument("--repeats", type=int, default=0, help="repeats per run (default 7; quick 1)")
     ap.add_argument("--rtols", default="", help="comma-separated relative tolerances")
     ap.add_argument("--models", default="", help="comma-separated model keys (default all)")
     ap.add_argument("--nm-src", default="",
