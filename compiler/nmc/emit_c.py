@@ -74,6 +74,12 @@ class Emitter:
     def num(self, v: float) -> str:
         return c_number(v)
 
+    def state_index(self, name: str) -> int:
+        return self.signal_index[name]
+
+    def state_scale(self, name: str) -> float:
+        return self.by_name[name].scale
+
     def let_name(self, name: str) -> str:
         return self.name(self.lets[name])
 

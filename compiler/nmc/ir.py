@@ -51,6 +51,7 @@ class Delay:
     scale: float = 1.0    # typical magnitude of x (scales a Padé state's atol)
     lets: list = field(default_factory=list)  # names of the lets x needs, in order
     inner: list = field(default_factory=list)  # delays evaluated within x (nesting)
+    jumps: bool = False   # x depends on a stimulus or input without a state in between
 
 
 @dataclass
@@ -103,6 +104,7 @@ class IRModel:
     experiments: list = field(default_factory=list)
     tables: list = field(default_factory=list)
     delays: list = field(default_factory=list)
+    tf_rest: list = field(default_factory=list)  # (first state name, input u, D(0)) per tf()
 
     @property
     def signals(self) -> list:
@@ -300,6 +302,7 @@ def _realise_tf(call, name, u_dim, u_mag, ir):
                      doc=f"state {j + 1} of a transfer function")
         q.scale = abs(u_mag / a0) if u_mag else 1.0
         ir.states.append(q)
+    ir.tf_rest.append((refs[0].name, u, den[0]))  # starts at rest at its input's value
     return r.output
 
 
@@ -343,6 +346,7 @@ def _slice_lets(ir: IRModel, errors: list) -> None:
     the delays evaluated within it; a delay nested in itself is an error."""
     by_name = {q.name: q for q in ir.lets}
     order = {q.name: i for i, q in enumerate(ir.lets)}
+    inputs = {q.name for q in ir.inputs}
     for d in ir.delays:
         need, inner, todo = set(), set(), [d.source]
         while todo:
@@ -352,6 +356,9 @@ def _slice_lets(ir: IRModel, errors: list) -> None:
                     todo.append(by_name[n.name].value)
                 elif isinstance(n, DelayRef):
                     inner.add(n.index)
+                elif isinstance(n, TableRef) or (isinstance(n, ast.Ref) and n.name in inputs) \
+                        or (isinstance(n, ast.Call) and n.func in ("step", "pulse", "ramp", "noise")):
+                    d.jumps = True
         d.lets = sorted(need, key=order.get)
         d.inner = sorted(inner)
     graph = {d.index: d.inner for d in ir.delays}

@@ -9,8 +9,10 @@
  * accurate as CVODE's own dense output. The solver's step is capped at the
  * shortest delay, so t - T always falls in an accepted step. Before t = 0
  * the declared history (or x at 0) is used; the discontinuities the history
- * start and delayed stimuli introduce (at sums of up to NM_DELAY_ORDER
- * delays, and at stimulus corners shifted by them) are breakpoints.
+ * start introduces (at sums of up to NM_DELAY_ORDER delays) and the jumps of
+ * stimuli that reach a delayed quantity directly (at corner + T) are
+ * breakpoints. A stimulus seen only through a state is continuous there,
+ * and its shifted corners are not worth a restart.
  *
  * Padé mode replaces delay i by an N-state all-pass filter e^(-sT) ~
  * P_N(-sT)/P_N(sT), realised in controllable canonical form in scaled time
@@ -342,8 +344,10 @@ void nm__delays_start(nm_delay_line *L, const nm_eval *ev, const double *x0, dou
 }
 
 /* x at t < 0 for delay i without a declared history: x evaluated at 0. */
-static double history_at_zero(nm_delay_line *L, const nm_eval *ev, int i)
+static double history_at_zero(nm_delay_line *L, const nm_eval *ev, int i, const double *x)
 {
+    if (L->x0 == NULL) /* the initial state is being computed: x is it */
+        return L->model->delay_source(ev, i, 0.0, x);
     if (L->hist0_state[i] == 2)
         return L->hist0[i];
     if (L->hist0_state[i] == 1) {
@@ -379,6 +383,8 @@ double nm_delayed(const nm_eval *ev, int i, double t, const double *x)
     if (T <= 0.0)
         return L->model->delay_source(ev, i, t, x);
     if (L->mode == NM_DELAY_PADE) {
+        if (L->z == NULL) /* before the run starts: at rest, the filter passes x */
+            return L->model->delay_source(ev, i, t, x);
         double u = source_now(L, ev, i, t, x);
         const double *zi = L->z + (size_t)i * (size_t)L->order;
         double y = L->d * u;
@@ -390,7 +396,7 @@ double nm_delayed(const nm_eval *ev, int i, double t, const double *x)
     if (s < 0.0) {
         if (L->model->delays[i].has_history)
             return L->model->delay_history(ev, i, s);
-        return history_at_zero(L, ev, i);
+        return history_at_zero(L, ev, i, x);
     }
     if (L->depth >= NM_DELAY_DEPTH) {
         nm__format(L->error, sizeof L->error, "%s (%s): delays nested more than %d deep; does "
@@ -444,23 +450,43 @@ void nm__delays_pade_rhs(nm_delay_line *L, const nm_eval *ev, double t, const do
 
 /* -------------------------------------------------------- breakpoints */
 
+/* The earliest corner after t of a stimulus that reaches delay i's quantity
+ * directly, seen through delay i (and the delays nested in it). */
+static double shifted_break(const nm_delay_line *L, const nm_model *m, const nm_eval *ev, int i,
+                            double t, int depth)
+{
+    const nm_delay_info *d = &m->delays[i];
+    double T = L->T[i], best = HUGE_VAL;
+    if (d->jumps && m->next_break) {
+        double b = m->next_break(ev, t - T) + T;
+        if (b > t)
+            best = b;
+    }
+    for (int k = 0; k < d->n_inner && depth < NM_DELAY_DEPTH; k++) {
+        double b = shifted_break(L, m, ev, d->inner[k], t - T, depth + 1) + T;
+        if (b > t && b < best)
+            best = b;
+    }
+    return best;
+}
+
 double nm__delays_next_break(const nm_delay_line *L, const nm_model *m, const nm_eval *ev,
                              double t)
 {
     double best = m->next_break ? m->next_break(ev, t) : HUGE_VAL;
     if (L == NULL || L->mode != NM_DELAY_EXACT)
         return best;
-    for (int k = 0; k < L->n_shift; k++) {
-        double s = L->shift[k];
-        if (s > t) {
-            if (s < best)
-                best = s;
+    /* the history start's discontinuity, propagated by sums of delays */
+    for (int k = 0; k < L->n_shift; k++)
+        if (L->shift[k] > t) {
+            if (L->shift[k] < best)
+                best = L->shift[k];
+            break; /* sorted */
         }
-        if (m->next_break) {
-            double b = m->next_break(ev, t - s) + s;
-            if (b > t && b < best)
-                best = b;
-        }
+    for (int i = 0; i < L->nd; i++) {
+        double b = shifted_break(L, m, ev, i, t, 0);
+        if (b < best)
+            best = b;
     }
     return best;
 }

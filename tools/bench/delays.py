@@ -29,8 +29,12 @@ at (sums of up to 5 delays, and the pulse edges shifted by them). The loop
 is the one of `jitcdde.integrate` (try_single_step / accept_step /
 get_recent_state / forget) with that clipping added.
 
-Usage: delays.py [--quick] [--repeats N] [--rtols 1e-4,1e-6] [--docs docs/benchmarks.md]
-                 [--json FILE]
+Usage: delays.py [--quick] [--repeats N] [--rtols 1e-4,1e-6] [--models dde_unit,...]
+                 [--nm-src DIR] [--docs docs/benchmarks.md] [--json FILE]
+Simulators are built into $NM_BUILD_DIR/bench (default build/bench), with
+the compiler of this checkout or of --nm-src DIR (e.g. a clone at a given
+commit, with NM_BUILD_DIR pointing at its build); run it through
+tools/bench/run.sh, which installs tools/bench/requirements.txt first.
 """
 import argparse
 import bisect
@@ -320,6 +324,21 @@ def build_nm(m, nm_src):
     return exe, time.perf_counter() - t0
 
 
+def nm_state_scales(m, nm_src):
+    """The per-state factors nm multiplies --atol by (each state's typical
+    magnitude, from its declared unit or initial value), read from the
+    generated C; None if the compiler does not emit them."""
+    env = dict(os.environ, NM_BUILD_DIR=str(BUILD))
+    if nm_src:
+        env["PYTHONPATH"] = str(Path(nm_src) / "compiler")
+    with tempfile.TemporaryDirectory() as d:
+        p = subprocess.run([PY, "-m", "nmc", "compile", str(m["nm"]), "-o", d], env=env,
+                           capture_output=True, text=True)
+        text = "".join(f.read_text() for f in Path(d).glob("*.c")) if p.returncode == 0 else ""
+    hit = re.search(r"state_scale\[\]\s*=\s*\{([^}]*)\}", text)
+    return [float(x) for x in hit.group(1).split(",")] if hit else None
+
+
 def nm_cmd(exe, m, rtol, atol, sample=None):
     return [str(exe), *m["args"], "--t-end", repr(m["t_end"]),
             "--sample", repr(sample or m["sample"]), "--rtol", repr(rtol), "--atol", repr(atol)]
@@ -489,12 +508,13 @@ def machine(nm_src):
             return subprocess.run(c, capture_output=True, text=True).stdout.strip()
         except OSError:
             return "?"
-    commit = cmd("git", "-C", str(REPO), "rev-parse", "--short", "HEAD")
+    src = Path(nm_src) if nm_src else REPO
+    commit = cmd("git", "-C", str(src), "rev-parse", "--short", "HEAD") or "unknown commit"
+    if cmd("git", "-C", str(src), "status", "--porcelain", "--untracked-files=no", "--",
+           "compiler", "runtime", "dsl"):
+        commit += " + uncommitted changes to compiler/, runtime/ or dsl/"
     if nm_src:
-        commit += (f" checkout; the simulators built with the compiler of `--nm-src {nm_src}` "
-                   f"and libnmrt from `{BUILD}`")
-    elif cmd("git", "-C", str(REPO), "status", "--porcelain", "--untracked-files=no"):
-        commit += " + uncommitted changes"
+        commit += f" (the compiler of `--nm-src {nm_src}`, libnmrt from `{BUILD}`)"
     sundials = cmd("dpkg-query", "-W", "-f", "${Version}", "libsundials-dev") or "?"
     return dict(
         nproc=os.cpu_count(), cpu=cpu, os=platform.platform(), python=platform.python_version(),
@@ -522,6 +542,7 @@ def bench(args):
         ref, ref_check, ref_check_how = reference(m, ts, check=not args.quick)
         ref_time = time.perf_counter() - t0
         exe, build_time = build_nm(m, args.nm_src)
+        scales = nm_state_scales(m, args.nm_src)
         jit = Jit(m)
         empty = nm_empty_run(exe, m, repeats)
         print(f"   reference {ref_time:.1f} s (check {ref_check}), nm build {build_time:.2f} s, "
@@ -584,7 +605,7 @@ def bench(args):
             ref_check_how=ref_check_how, ref_time=ref_time, build_time=build_time,
             compile_time=jit.compile_time, empty=empty, n_samples=len(ts), sample=m["sample"],
             states=m["states"], breakpoints=len(jit.stops), atol_scale=m["atol_scale"],
-            runs=runs, summary=summary, diag=diag))
+            runs=runs, summary=summary, diag=diag, scales=scales))
     return results
 
 
@@ -596,6 +617,12 @@ def fmt_time(r):
 
 def fmt_err(r):
     return "-" if "failed" in r or "err" not in r else f"{r['err']:.1e}"
+
+
+def fmt_scales(md):
+    if not md.get("scales"):
+        return "none (uniform atol)"
+    return ", ".join(f"{n} {v:g}" for n, v in zip(md["states"], md["scales"]))
 
 
 def fmt_ms(x):
@@ -666,19 +693,22 @@ def markdown(res):
     L.append("### One-off costs and references")
     L.append("")
     L.append("| model | nm build | JiTCDDE compile | nm empty run | samples | breakpoints | "
-             "reference | reference check |")
-    L.append("|---|---|---|---|---|---|---|---|")
+             "nm atol factors | reference | reference check |")
+    L.append("|---|---|---|---|---|---|---|---|---|")
     for md in res["models"]:
         chk = ("exact" if md["ref_check_how"] == "exact" else
                "-" if md["ref_check"] is None else
                f"{md['ref_check']:.1e} vs {md['ref_check_how']}")
         L.append(f"| {md['key']} | {md['build_time']:.2f} s | {md['compile_time']:.2f} s | "
                  f"{md['empty'] * 1e3:.2f} ms | {md['n_samples']} every {md['sample'] * 1e3:g} ms "
-                 f"| {md['breakpoints']} | {md['ref']} | {chk} |")
+                 f"| {md['breakpoints']} | {fmt_scales(md)} | {md['ref']} | {chk} |")
     L.append("")
     L.append("`reference check`: the largest relative difference between the reference and the "
              "same method of steps with the other scipy method; errors below it are not "
-             "resolved. `nm empty run`: the simulator with `--t-end 1e-6`; of it, "
+             "resolved. `nm atol factors`: nm multiplies `--atol` by each state's typical magnitude "
+             "(from its declared unit or initial value); JiTCDDE takes one atol for all states, "
+             "so where a factor is below 1 nm's absolute tolerance on that state is that much "
+             "tighter (it matters only near zero crossings: atol is 1e-3 rtol). `nm empty run`: the simulator with `--t-end 1e-6`; of it, "
              f"{res['spawn'] * 1e3:.2f} ms is the cost of starting any process from the "
              "benchmark's Python (`true`).")
     L.append("")

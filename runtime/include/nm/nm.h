@@ -123,6 +123,8 @@ typedef struct nm_delay_info {
     int n_inner;             /* delays evaluated within x (x = f(delay(y, T2))) */
     const int *inner;        /* their indices; the nesting has no cycles */
     double scale;            /* typical magnitude of x (SI): scales a Padé state's atol */
+    int jumps;               /* x depends on stimuli or inputs with no state in between,
+                                so their corners + T are breakpoints */
 } nm_delay_info;
 
 /** The model, filled in by generated code. Signals: states, inputs, lets, outputs. */
