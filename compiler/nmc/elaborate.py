@@ -28,6 +28,7 @@ class Port:
     name: str
     pos: object
     unit: object                     # UnitAnn or None
+    instance_pos: object = None      # where the model instantiates it (its own file)
     connections: list = field(default_factory=list)  # [(Expr, pos, what)]
 
 
@@ -150,7 +151,7 @@ def elaborate(module: ast.Module, errors: list[NmError]) -> FlatModel:
     inline = _Inliner(lib.fns, errors)
     for c in lib.consts.values():  # library consts are global, under their own names
         flat.symbols[c.name] = replace(c, value=inline(c.value))
-    _Flattener(flat, lib, inline, errors).body(body, "", {}, [], [])
+    _Flattener(flat, lib, inline, errors).body(body, "", {}, [], [], None)
     for e in exps.values():
         merged = _merge_variant(e, exps, errors)
         if merged is not None:
@@ -179,7 +180,7 @@ class _Flattener:
             return
         self.flat.symbols[name] = decl
 
-    def body(self, decls, prefix, overrides, header_params, stack):
+    def body(self, decls, prefix, overrides, header_params, stack, instance_pos):
         """Flatten one component body (or the model's top level, prefix '')."""
         local = {}
         for d in list(header_params) + list(decls):
@@ -225,7 +226,7 @@ class _Flattener:
             elif isinstance(d, ast.Input):
                 default = rename(d.default)
                 if prefix:
-                    port = Port(full, d.pos, d.unit)
+                    port = Port(full, d.pos, d.unit, instance_pos)
                     self.flat.ports[full] = port
                     self.declare(full, ast.Let(d.pos, full, d.unit, default))
                 else:
@@ -256,7 +257,7 @@ class _Flattener:
                 else:
                     self.flat.derivatives[name] = replace(d, name=name, value=rename(d.value))
             elif isinstance(d, ast.Instance):
-                self.instance(d, prefix, rename, stack)
+                self.instance(d, prefix, rename, stack, instance_pos or d.pos)
             elif isinstance(d, ast.Connect):
                 self.connect(prefix + d.target, d.pos, rename(d.value), "connection")
             elif isinstance(d, ast.Pathway):
@@ -267,7 +268,7 @@ class _Flattener:
         if not prefix:
             self.finish_ports()
 
-    def instance(self, d, prefix, rename, stack):
+    def instance(self, d, prefix, rename, stack, instance_pos):
         comp = self.lib.components.get(d.component)
         if comp is None:
             self.errors.append(UnknownName(d.component_pos, f"unknown component '{d.component}'"
@@ -282,7 +283,8 @@ class _Flattener:
             if name in args:
                 self.errors.append(DuplicateName(pos, f"'{name}' is given twice"))
             args[name] = (rename(value), pos)
-        self.body(comp.body, prefix + d.name + ".", args, comp.params, stack + [comp.name])
+        self.body(comp.body, prefix + d.name + ".", args, comp.params, stack + [comp.name],
+                  instance_pos)
 
     def connect(self, target, pos, value, what):
         self.connections.append((target, value, pos, what))
@@ -327,9 +329,12 @@ class _Flattener:
                     total = ast.BinOp(p, "+", total, v)
                 self.flat.symbols[name] = replace(let, value=total)
             elif let.value is None:
-                self.errors.append(MissingDerivative(port.pos, f"input '{name}' is not connected "
+                here = port.instance_pos if port.instance_pos and port.instance_pos.file != port.pos.file \
+                    else port.pos
+                note = f"'{name}' is declared at {port.pos}" if here is not port.pos else None
+                self.errors.append(MissingDerivative(here, f"input '{name}' is not connected "
                                                      "and has no default; connect into it or give "
-                                                     "it a default"))
+                                                     "it a default", note))
                 self.flat.symbols[name] = replace(let, value=ast.Num(port.pos, 0.0, DIMENSIONLESS, "0"))
 
 

@@ -177,6 +177,80 @@ CASES = [
      x' = -k * delay(x, 1 s, histroy = 1)
      """,
      "m.nm:4:25: error: delay() takes no argument named 'histroy' (did you mean 'history'?)"),
+    ("unknown component",
+     """
+     model m
+     mn = motoneurone()
+     """,
+     "m.nm:2:6: error: unknown component 'motoneurone'"),
+    ("connecting into an output",
+     """
+     model m
+     component c() {
+       input i = 0
+       output y = 2 * i
+     }
+     a = c()
+     b = c()
+     b.y <- a.y
+     """,
+     "m.nm:8:1: error: 'b.y' is a let, not an input port; connect into an input of an instance"),
+    ("unconnected port without a default",
+     """
+     model m
+     component c() {
+       input i : nA
+       output y = 2 * i
+     }
+     a = c()
+     """,
+     "m.nm:3:9: error: input 'a.i' is not connected and has no default; connect into it or give it a default"),
+    ("pathway into a non-port",
+     """
+     model m
+     component c() {
+       input i = 0
+       state x = 0
+       x' = i / 1 s
+       output y = x
+     }
+     a = c()
+     pathway p: a.y -> a.x gain 2
+     """,
+     "m.nm:9:19: error: 'a.x' is a state, not an input port; connect into an input of an instance"),
+    ("unit mismatch across a connection",
+     """
+     model m
+     component c() {
+       input i : nA = 0 nA
+       output y = i
+     }
+     a = c()
+     a.i <- 3 mm
+     """,
+     "m.nm:7:1: error: connection into 'a.i' brings m (length), but 'a.i' is in A (current)"),
+    ("unknown param of an instance",
+     """
+     model m
+     component c(k = 1) {
+       output y = k
+     }
+     a = c(kk = 2)
+     """,
+     "m.nm:5:7: error: c has no param 'kk'"),
+    ("improper transfer function",
+     """
+     model m
+     input u = 0
+     output y = tf((1 + s)^2 / (1 + s/10), u)
+     """,
+     "m.nm:3:15: error: improper transfer function: the numerator has degree 2 in s, the denominator 1; a tf() output cannot depend on derivatives of its input"),
+    ("s outside tf",
+     """
+     model m
+     let y = s + 1
+     """,
+     "m.nm:2:9: error: unknown name 's'"),
     ("if branches in different units",
      """
      model m

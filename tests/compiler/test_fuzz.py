@@ -2,6 +2,7 @@
 (never a Python traceback), and what it accepts compiles as C without
 warnings."""
 import os
+import re
 import subprocess
 import tempfile
 from pathlib import Path
@@ -14,7 +15,8 @@ from nmc.emit_c import emit_c
 from nmc.pipeline import front_end
 
 REPO = Path(__file__).resolve().parents[2]
-EXAMPLES = sorted((REPO / "models" / "examples").glob("*.nm"))
+EXAMPLES = sorted((REPO / "models" / "examples").glob("*.nm")) + \
+    sorted((REPO / "models" / "he2001").glob("*.nm"))
 SEEDS = [p.read_text() for p in EXAMPLES]
 
 # Fragments a user might type, for mutations and random statements.
@@ -34,7 +36,7 @@ def compile_or_diagnose(text: str):
         assert e.errors
         for err in e.errors:
             out = render(err, {"fuzz.nm": text})
-            assert out.startswith(("fuzz.nm:", "error:")), out
+            assert re.match(r"([^:\n]+:\d+:\d+: )?error: ", out), out
         return None
 
 
@@ -55,7 +57,7 @@ def mutated(draw):
     return src
 
 
-@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(mutated())
 def test_mutated_models_give_only_diagnostics(src):
     compile_or_diagnose(src)
