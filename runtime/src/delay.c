@@ -52,9 +52,11 @@ struct nm_delay_line {
     double *coef;               /* cap * NM_DELAY_NCOEF * n */
     double *scratch;            /* NM_DELAY_DEPTH * n interpolated past states */
     int depth;
-    /* Breakpoints: sorted sums of delays. */
+    /* Breakpoints: sorted sums of delays; a sum of one delay is a jump of
+     * x'' (a restart), of several a jump of a higher derivative (a kink). */
     int n_shift;
     double *shift;
+    unsigned char *shift_kink;
     /* Padé mode. */
     int order;
     double a[8], c[8], d;       /* monic denominator, output row, feedthrough */
@@ -68,7 +70,7 @@ struct nm_delay_line {
 
 /* All sums of up to NM_DELAY_ORDER of the distinct positive delays, <= t_end. */
 static int add_shifts(nm_delay_line *L, const double *T, int nt, int start, double sum,
-                      int left, double t_end, int cap)
+                      int terms, int left, double t_end, int cap)
 {
     for (int i = start; i < nt; i++) {
         double s = sum + T[i];
@@ -76,24 +78,47 @@ static int add_shifts(nm_delay_line *L, const double *T, int nt, int start, doub
             continue;
         if (L->n_shift >= cap)
             return -1;
-        L->shift[L->n_shift++] = s;
-        if (left > 1 && add_shifts(L, T, nt, i, s, left - 1, t_end, cap) < 0)
+        L->shift[L->n_shift] = s;
+        L->shift_kink[L->n_shift++] = terms > 0;
+        if (left > 1 && add_shifts(L, T, nt, i, s, terms + 1, left - 1, t_end, cap) < 0)
             return -1;
     }
     return 0;
 }
 
-static int cmp_double(const void *a, const void *b)
+/* Sort the shifts (insertion sort keeps each kink flag with its time; the
+ * table is small) and drop duplicates, a restart winning over a kink. */
+static void sort_shifts(nm_delay_line *L)
 {
-    double x = *(const double *)a, y = *(const double *)b;
-    return (x > y) - (x < y);
+    for (int i = 1; i < L->n_shift; i++) {
+        double s = L->shift[i];
+        unsigned char k = L->shift_kink[i];
+        int j = i - 1;
+        for (; j >= 0 && L->shift[j] > s; j--) {
+            L->shift[j + 1] = L->shift[j];
+            L->shift_kink[j + 1] = L->shift_kink[j];
+        }
+        L->shift[j + 1] = s;
+        L->shift_kink[j + 1] = k;
+    }
+    int n = 0;
+    for (int i = 0; i < L->n_shift; i++) {
+        if (n > 0 && fabs(L->shift[i] - L->shift[n - 1]) <= 1e-12 * L->shift[i]) {
+            L->shift_kink[n - 1] &= L->shift_kink[i];
+            continue;
+        }
+        L->shift[n] = L->shift[i];
+        L->shift_kink[n++] = L->shift_kink[i];
+    }
+    L->n_shift = n;
 }
 
 static int build_shifts(nm_delay_line *L, double t_end)
 {
     double *distinct = malloc((size_t)L->nd * sizeof *distinct);
     L->shift = malloc(NM_DELAY_MAX_BREAKS * sizeof *L->shift);
-    if (distinct == NULL || L->shift == NULL) {
+    L->shift_kink = malloc(NM_DELAY_MAX_BREAKS);
+    if (distinct == NULL || L->shift == NULL || L->shift_kink == NULL) {
         free(distinct);
         return -1;
     }
@@ -107,11 +132,11 @@ static int build_shifts(nm_delay_line *L, double t_end)
     }
     for (int order = NM_DELAY_ORDER; order >= 1; order--) {
         L->n_shift = 0;
-        if (add_shifts(L, distinct, nt, 0, 0.0, order, t_end, NM_DELAY_MAX_BREAKS) == 0)
+        if (add_shifts(L, distinct, nt, 0, 0.0, 0, order, t_end, NM_DELAY_MAX_BREAKS) == 0)
             break;
     }
     free(distinct);
-    qsort(L->shift, (size_t)L->n_shift, sizeof *L->shift, cmp_double);
+    sort_shifts(L);
     return 0;
 }
 
@@ -208,6 +233,7 @@ void nm__delays_free(nm_delay_line *L)
     free(L->coef);
     free(L->q_step);
     free(L->t_step);
+    free(L->shift_kink);
     free(L->shift);
     free(L->scratch);
     free(L->u_stamp);
@@ -471,23 +497,26 @@ static double shifted_break(const nm_delay_line *L, const nm_model *m, const nm_
 }
 
 double nm__delays_next_break(const nm_delay_line *L, const nm_model *m, const nm_eval *ev,
-                             double t)
+                             double t, int *kink)
 {
     double best = m->next_break ? m->next_break(ev, t) : HUGE_VAL;
+    *kink = 0;
     if (L == NULL || L->mode != NM_DELAY_EXACT)
         return best;
-    /* the history start's discontinuity, propagated by sums of delays */
-    for (int k = 0; k < L->n_shift; k++)
-        if (L->shift[k] > t) {
-            if (L->shift[k] < best)
-                best = L->shift[k];
-            break; /* sorted */
-        }
     for (int i = 0; i < L->nd; i++) {
         double b = shifted_break(L, m, ev, i, t, 0);
         if (b < best)
             best = b;
     }
+    /* the history start's discontinuity, propagated by sums of delays */
+    for (int k = 0; k < L->n_shift; k++)
+        if (L->shift[k] > t) {
+            if (L->shift[k] < best) {
+                best = L->shift[k];
+                *kink = L->shift_kink[k];
+            }
+            break; /* sorted */
+        }
     return best;
 }
 

@@ -121,8 +121,10 @@ void nm__delays_bind(nm_delay_line *L, const double *y);
 void nm__delays_pade_rhs(nm_delay_line *L, const nm_eval *ev, double t, const double *y,
                          double *dz);
 /* The next breakpoint after t: the model's stimuli and, in exact mode, sums
- * of delays and stimulus corners shifted by them. */
+ * of delays and stimulus corners shifted by them. *kink is 1 when only a
+ * derivative of the right-hand side jumps there (a sum of delays), so the
+ * solver need only stop there, not restart. */
 double nm__delays_next_break(const nm_delay_line *L, const nm_model *m, const nm_eval *ev,
-                             double t);
+                             double t, int *kink);
 
 #endif /* NM_INTERNAL_H */

@@ -379,9 +379,9 @@ static nm_status run_alloc(nm_run *r)
 }
 
 /* The next breakpoint after t, checked: a model must move forward. */
-static nm_status next_break(nm_run *r, double t, double *b)
+static nm_status next_break(nm_run *r, double t, double *b, int *kink)
 {
-    *b = nm__delays_next_break(r->delays, r->model, &r->ev, t);
+    *b = nm__delays_next_break(r->delays, r->model, &r->ev, t, kink);
     if (isnan(*b) || *b <= t)
         return nm__fail(r->sim, NM_ERR_SOLVER,
                         "model error: next_break(t = %.17g) returned %.17g, not a later time", t, *b);
@@ -471,7 +471,9 @@ static nm_status emit_row(nm_run *r, const nm_sink *sink, double t_row, double t
 /*
  * Samples at t = k * sample (computed, not accumulated) and last at t_end.
  * Each continuity segment [t_seg, b) is integrated with CVODE's stop time at
- * min(b, t_end), and the solver is restarted at b with ev.t_seg = b: samples
+ * min(b, t_end), and the solver is restarted at b with ev.t_seg = b (at a
+ * kink, where only a derivative of the right-hand side jumps, it only
+ * stops, so that no step straddles it, and keeps its order): samples
  * before b come from the old segment, a sample at b (within 1e-9 * sample)
  * from the new one, evaluated at b itself, so right-continuous stimuli show
  * their new value there.
@@ -481,11 +483,12 @@ static nm_status integrate(nm_run *r, const nm_sink *sink, double t_end, double 
     int has_solver = r->n_solve > 0;
     double t_cur = 0.0, b;
     int fresh = 1; /* no step taken since the last (re)start at t_cur */
+    int kink = 0;  /* b is only a kink (a delayed derivative jump): stop, don't restart */
     nm_status st;
 
     if (has_solver && (st = solver_create(r, r->sim->rtol, r->sim->atol)))
         return st;
-    if ((st = next_break(r, 0.0, &b)))
+    if ((st = next_break(r, 0.0, &b, &kink)))
         return st;
     if (has_solver
         && (st = sun_check(r, CVodeSetStopTime(r->cvode, fmin(b, t_end)), "CVodeSetStopTime")))
@@ -505,10 +508,11 @@ static nm_status integrate(nm_run *r, const nm_sink *sink, double t_end, double 
             }
             t_cur = b;
             r->ev.t_seg = b;
-            if (has_solver && (st = sun_check(r, CVodeReInit(r->cvode, b, r->y), "CVodeReInit")))
+            if (has_solver && !kink
+                && (st = sun_check(r, CVodeReInit(r->cvode, b, r->y), "CVodeReInit")))
                 return st;
             fresh = 1;
-            if ((st = next_break(r, b, &b)))
+            if ((st = next_break(r, b, &b, &kink)))
                 return st;
             if (has_solver
                 && (st = sun_check(r, CVodeSetStopTime(r->cvode, fmin(b, t_end)),
