@@ -4,7 +4,7 @@
 static void step_and_pulse(void **state)
 {
     (void)state;
-    nm_eval before = {NULL, -1, 0.0, NULL}, at = {NULL, -1, 0.5, NULL};
+    nm_eval before = {NULL, -1, 0.0, NULL, NULL}, at = {NULL, -1, 0.5, NULL, NULL};
     assert_near(nm_step(&before, 0.4, 0.5, 2.0), 0.0, 0.0);
     assert_near(nm_step(&before, 0.6, 0.5, 2.0), 2.0, 0.0);
     /* at the jump: the segment ending there sees the old value, the next the new */
@@ -14,7 +14,7 @@ static void step_and_pulse(void **state)
     assert_near(nm_step(&before, 0.0, 0.0, 1.0), 1.0, 0.0); /* on from t = 0 */
 
     /* pulse(0.5, 0.1, 40): 40 on [0.5, 0.6) */
-    nm_eval on = {NULL, -1, 0.5, NULL}, off = {NULL, -1, 0.6, NULL};
+    nm_eval on = {NULL, -1, 0.5, NULL, NULL}, off = {NULL, -1, 0.6, NULL, NULL};
     assert_near(nm_pulse(&before, 0.45, 0.5, 0.1, 40.0), 0.0, 0.0);
     assert_near(nm_pulse(&before, 0.5, 0.5, 0.1, 40.0), 0.0, 0.0);
     assert_near(nm_pulse(&on, 0.5, 0.5, 0.1, 40.0), 40.0, 0.0);
@@ -75,7 +75,7 @@ static void noise_is_deterministic_and_gaussian(void **state)
 {
     (void)state;
     const double sd = 2.0, dt = 0.001;
-    nm_eval ev = {NULL, -1, 0.0, NULL};
+    nm_eval ev = {NULL, -1, 0.0, NULL, NULL};
     /* same seed and hold, same value; held within dt */
     double a = nm_noise(&ev, 0.0105, sd, dt, 7.0);
     assert_true(nm_noise(&ev, 0.0105, sd, dt, 7.0) == a);
@@ -86,7 +86,7 @@ static void noise_is_deterministic_and_gaussian(void **state)
 
     /* at a hold boundary the side comes from t_seg, like a step */
     double c = nm_break_noise(0.0105, dt, HUGE_VAL);
-    nm_eval seg_before = {NULL, -1, 0.0105, NULL}, seg_at = {NULL, -1, c, NULL};
+    nm_eval seg_before = {NULL, -1, 0.0105, NULL, NULL}, seg_at = {NULL, -1, c, NULL, NULL};
     assert_true(nm_noise(&seg_before, c, sd, dt, 7.0) == a);
     assert_true(nm_noise(&seg_at, c, sd, dt, 7.0) == nm_noise(&ev, c + dt / 2, sd, dt, 7.0));
 

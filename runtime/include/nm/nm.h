@@ -113,6 +113,7 @@ typedef struct nm_eval {
     int experiment;          /* index into nm_model.experiments, -1: input defaults */
     double t_seg;            /* start of the current segment between breakpoints */
     struct nm_delay_line *delays; /* the runtime's delay state (nm_delayed); NULL: none */
+    const double *input_override; /* n_input values set live (NaN: not set); NULL: none */
 } nm_eval;
 
 /** One delay(x, T) of the model, for messages and the delay audit. */

@@ -38,6 +38,10 @@ static void inputs_at(const nm_eval *ev, double t, double *u)
     default:
         U_force = 0.0;
     }
+    if (ev->input_override != NULL) /* values set live (LCM) replace the bindings */
+        for (int i = 0; i < 1; i++)
+            if (!isnan(ev->input_override[i]))
+                u[i] = ev->input_override[i];
 }
 
 static void lets_at(const nm_eval *ev, double t, const double *x, const double *u, double *v)
