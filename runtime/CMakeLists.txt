@@ -1,6 +1,35 @@
 # libnmrt: the runtime every generated simulator links against.
 include(GNUInstallDirs)
 
+# LCM message types (lcm/*.lcm, package nm), generated at build time by
+# lcm-gen: C for the runtime into build/lcm/c, Python for tools/nm-monitor and
+# the tests into build/lcm/python. lcm-gen's C has warnings under -Wall
+# -Wextra, so it is an object library of its own, without -Werror.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(LCM REQUIRED IMPORTED_TARGET lcm)
+find_program(NM_LCM_GEN lcm-gen REQUIRED)
+file(GLOB nm_lcm_types CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/lcm/*.lcm)
+set(nm_lcm_c_dir ${CMAKE_BINARY_DIR}/lcm/c)
+set(nm_lcm_py_dir ${CMAKE_BINARY_DIR}/lcm/python)
+set(nm_lcm_c "")
+set(nm_lcm_out "")
+foreach(type ${nm_lcm_types})
+  get_filename_component(stem ${type} NAME_WE)
+  list(APPEND nm_lcm_c ${nm_lcm_c_dir}/nm_${stem}.c)
+  list(APPEND nm_lcm_out ${nm_lcm_c_dir}/nm_${stem}.c ${nm_lcm_c_dir}/nm_${stem}.h
+       ${nm_lcm_py_dir}/nm/${stem}.py)
+endforeach()
+add_custom_command(OUTPUT ${nm_lcm_out}
+  COMMAND ${CMAKE_COMMAND} -E make_directory ${nm_lcm_c_dir} ${nm_lcm_py_dir}
+  COMMAND ${NM_LCM_GEN} -c --c-cpath ${nm_lcm_c_dir} --c-hpath ${nm_lcm_c_dir} ${nm_lcm_types}
+  COMMAND ${NM_LCM_GEN} -p --ppath ${nm_lcm_py_dir} ${nm_lcm_types}
+  DEPENDS ${nm_lcm_types}
+  COMMENT "lcm-gen: nm message types (C and Python)")
+add_library(nm_lcmtypes OBJECT ${nm_lcm_c})
+target_include_directories(nm_lcmtypes PUBLIC $<BUILD_INTERFACE:${nm_lcm_c_dir}>)
+target_link_libraries(nm_lcmtypes PUBLIC PkgConfig::LCM)
+set_target_properties(nm_lcmtypes PROPERTIES POSITION_INDEPENDENT_CODE ON)
+
 add_library(nmrt STATIC
   src/status.c
   src/text.c
@@ -9,19 +38,30 @@ add_library(nmrt STATIC
   src/sim.c
   src/solver.c
   src/delay.c
+  src/analysis.c
+  src/cli_analysis.c
   src/csv.c
   src/cli.c
+  src/lcm_sink.c
+  src/lcm_cli.c
+  $<TARGET_OBJECTS:nm_lcmtypes>
 )
 add_library(nm::rt ALIAS nmrt)
 target_include_directories(nmrt PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:include>)
 target_compile_options(nmrt PRIVATE -Wall -Wextra -Werror)
+target_include_directories(nmrt PUBLIC $<BUILD_INTERFACE:${nm_lcm_c_dir}>)
+add_dependencies(nmrt nm_lcmtypes)
+find_library(NM_LAPACKE_LIBRARY lapacke REQUIRED)
 target_link_libraries(nmrt PUBLIC
   SUNDIALS::cvode_shared
+  SUNDIALS::kinsol_shared
+  ${NM_LAPACKE_LIBRARY}
   SUNDIALS::nvecserial_shared
   SUNDIALS::sunlinsoldense_shared
   SUNDIALS::sunmatrixdense_shared
+  PkgConfig::LCM
   m)
 set_target_properties(nmrt PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
@@ -32,16 +72,18 @@ install(FILES include/nm/nm.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/nm)
 # build of libnmrt from outside CMake (`nmc build` reads it). The library
 # names are those of Debian's libsundials-dev 6.4; the sanitizer flags must
 # follow the library when it was built with them.
+# LCM's flags as pkg-config gives them (-llcm and glib's).
+string(JOIN " " _nmrt_lcm ${LCM_LDFLAGS})
 set(_nmrt_sanitize "")
 if(NM_SANITIZE)
   set(_nmrt_sanitize "-fsanitize=address,undefined ")
 endif()
 file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/nmrt-link.txt CONTENT
-  "${_nmrt_sanitize}-I${CMAKE_CURRENT_SOURCE_DIR}/include $<TARGET_FILE:nmrt> -lsundials_cvode -lsundials_nvecserial -lsundials_sunlinsoldense -lsundials_sunmatrixdense -lm\n")
+  "${_nmrt_sanitize}-I${CMAKE_CURRENT_SOURCE_DIR}/include $<TARGET_FILE:nmrt> -lsundials_cvode -lsundials_kinsol -lsundials_nvecserial -lsundials_sunlinsoldense -lsundials_sunmatrixdense -llapacke ${_nmrt_lcm} -lm\n")
 
 # The same line for an installed libnmrt, written at install time so that
 # `cmake --install --prefix P` gets P; `nmc build` looks in <prefix>/share/nm.
-set(_nmrt_libs "-lsundials_cvode -lsundials_nvecserial -lsundials_sunlinsoldense -lsundials_sunmatrixdense -lm")
+set(_nmrt_libs "-lsundials_cvode -lsundials_kinsol -lsundials_nvecserial -lsundials_sunlinsoldense -lsundials_sunmatrixdense -llapacke ${_nmrt_lcm} -lm")
 install(CODE "
   file(WRITE \"\$ENV{DESTDIR}\${CMAKE_INSTALL_PREFIX}/share/nm/nmrt-link.txt\"
        \"${_nmrt_sanitize}-I\${CMAKE_INSTALL_PREFIX}/${CMAKE_INSTALL_INCLUDEDIR} \${CMAKE_INSTALL_PREFIX}/${CMAKE_INSTALL_LIBDIR}/$<TARGET_FILE_NAME:nmrt> ${_nmrt_libs}\\n\")

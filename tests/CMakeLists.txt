@@ -7,3 +7,9 @@ add_test(NAME compiler COMMAND ${Python3_EXECUTABLE} -m pytest -q -p no:cachepro
 add_test(NAME end_to_end COMMAND ${Python3_EXECUTABLE} -m pytest -q -p no:cacheprovider
          ${CMAKE_CURRENT_SOURCE_DIR}/e2e)
 set_tests_properties(compiler end_to_end PROPERTIES ENVIRONMENT "${nm_pytest_env}" LABELS python)
+# Live streaming over LCM (event logs, lcm-logplayer, nm-monitor, and udpm://
+# inside a private network namespace). Serial: it checks real-time pacing.
+add_test(NAME live COMMAND ${Python3_EXECUTABLE} -m pytest -q -p no:cacheprovider
+         ${CMAKE_CURRENT_SOURCE_DIR}/live)
+set_tests_properties(live PROPERTIES ENVIRONMENT "${nm_pytest_env}" LABELS "python;live"
+                     RUN_SERIAL TRUE TIMEOUT 300)

@@ -254,12 +254,10 @@ class _Magnitudes:
             return 1.0
         ann = getattr(d, "unit", None)
         value = getattr(d, "initial", None) or getattr(d, "value", None) or getattr(d, "default", None)
+        m = self.of(value) if value is not None else 1.0
         if ann is not None and ann.dim != DIMENSIONLESS:
-            m = ann.scale
-        elif value is not None:
-            m = self.of(value)
-        else:
-            m = 1.0
+            # the declared unit, or the value when it is smaller (45 mm in m)
+            m = min(m, ann.scale) if value is not None and self.of(value) != ann.scale else ann.scale
         self.memo[name] = m if m > 0 and math.isfinite(m) else 1.0
         return self.memo[name]
 
@@ -277,8 +275,14 @@ class _Magnitudes:
             return {"+": max(a, b), "-": max(a, b), "*": a * b, "/": a / b if b else a}.get(e.op, a)
         if isinstance(e, ast.If):
             return max(self.of(e.then), self.of(e.other))
+        if isinstance(e, ast.Call) and e.func == "tf" and len(e.args) == 2:
+            try:  # the DC gain N(0)/D(0) times the input's magnitude
+                num, den = proper(e)
+                return self.of(num[0]) / (self.of(den[0]) or 1.0) * self.of(e.args[1])
+            except NmError:
+                return self.of(e.args[1])
         if isinstance(e, ast.Call) and e.args:
-            amp = {"step": 1, "pulse": 2, "ramp": 3, "sine": 1, "tf": 1}.get(e.func, 0)
+            amp = {"step": 1, "pulse": 2, "ramp": 3, "sine": 1}.get(e.func, 0)
             if e.func in ("exp", "log", "sin", "cos", "tan", "tanh", "sign", "atan2", "table"):
                 return 1.0
             return self.of(e.args[min(amp, len(e.args) - 1)])

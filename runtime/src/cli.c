@@ -15,12 +15,13 @@
 typedef struct nm_cli {
     int list, help;
     const char *experiment, *variant, *out, *record;
-    const char *t_end, *sample, *rtol, *atol, *delays;
+    const char *t_end, *sample, *rtol, *atol, *delays, *start;
     int n_set;
     const char **set;          /* argc entries, the --set values in order */
+    nm__live_flags live;       /* --lcm, --channel, --lcm-rate, --realtime, --lcm-log */
 } nm_cli;
 
-enum { OPT_FLAG, OPT_VALUE };
+enum { OPT_FLAG, OPT_VALUE, OPT_OPTIONAL /* --f, --f=V, or --f V unless V starts with -- */ };
 
 static const struct {
     const char *name;
@@ -29,7 +30,9 @@ static const struct {
     {"--list", OPT_FLAG}, {"--help", OPT_FLAG}, {"--experiment", OPT_VALUE},
     {"--variant", OPT_VALUE}, {"--set", OPT_VALUE}, {"--t-end", OPT_VALUE},
     {"--sample", OPT_VALUE}, {"--rtol", OPT_VALUE}, {"--atol", OPT_VALUE},
-    {"--out", OPT_VALUE}, {"--record", OPT_VALUE}, {"--delays", OPT_VALUE},
+    {"--out", OPT_VALUE}, {"--record", OPT_VALUE}, {"--delays", OPT_VALUE}, {"--start", OPT_VALUE},
+    {"--lcm", OPT_VALUE}, {"--channel", OPT_VALUE}, {"--lcm-rate", OPT_VALUE},
+    {"--realtime", OPT_OPTIONAL}, {"--lcm-log", OPT_VALUE},
 };
 
 #if defined(__GNUC__)
@@ -73,6 +76,12 @@ static void store(nm_cli *cli, const char *name, const char *value)
     else if (strcmp(name, "--out") == 0) cli->out = value;
     else if (strcmp(name, "--record") == 0) cli->record = value;
     else if (strcmp(name, "--delays") == 0) cli->delays = value;
+    else if (strcmp(name, "--start") == 0) cli->start = value;
+    else if (strcmp(name, "--lcm") == 0) cli->live.lcm = value;
+    else if (strcmp(name, "--channel") == 0) cli->live.channel = value;
+    else if (strcmp(name, "--lcm-rate") == 0) cli->live.rate = value;
+    else if (strcmp(name, "--realtime") == 0) cli->live.realtime_on = 1, cli->live.realtime = value;
+    else if (strcmp(name, "--lcm-log") == 0) cli->live.log = value;
 }
 
 /* Returns 0, or the exit code after printing the error. */
@@ -104,6 +113,9 @@ static int parse_args(int argc, char **argv, nm_cli *cli)
                 return usage_error("option '%s' needs a value (see --help)", name);
             value = argv[++i];
         }
+        if (options[found].kind == OPT_OPTIONAL && value == NULL && i + 1 < argc
+            && strncmp(argv[i + 1], "--", 2) != 0)
+            value = argv[++i];
         store(cli, name, value);
         if (cli->help)
             return 0;
@@ -135,7 +147,30 @@ static void print_help(const nm_model *m)
           "  --delays MODE       exact (default: stored history, solver steps capped at the\n"
           "                      shortest delay) or pade:N (each delay an N-state Padé\n"
           "                      filter, N = 1..8)\n"
+          "  --start MODE        equilibrium: start at rest (delays' histories filled with\n"
+          "                      it), or initial (the model's initial values, the default)\n"
+          "  --lcm URL           stream the recorded signals over LCM (e.g.\n"
+          "                      udpm://239.255.76.67:7667?ttl=0, memq://; '' for LCM's\n"
+          "                      default); CSV then only with --out. Schema, live inputs\n"
+          "                      and events on CHANNEL.schema, .control, .event\n"
+          "  --channel NAME      the frame channel (default nm.MODEL)\n"
+          "  --lcm-rate HZ       frames per simulated second (default: one per sample);\n"
+          "                      1/HZ and --sample must be whole multiples of one another\n"
+          "  --realtime [F]      pace simulation time to the wall clock, F simulated\n"
+          "                      seconds per second (default 1); overruns are reported\n"
+          "  --lcm-log FILE      write an lcm-logger event log, stamped in simulation time\n"
           "  --help              show this help\n"
+          "\n"
+          "\n"
+          "sub-commands (before the options above, which they accept too):\n"
+          "  equilibrium                   the steady state, inputs held at their t = 0 values\n"
+          "  linearise [--inputs a,b] [--outputs y,z] [--format json|csv]\n"
+          "                                A, B, C, D at the equilibrium\n"
+          "  eig                           eigenvalues, damping, frequency, MRE\n"
+          "  stiffness --position q --torque tau [--delta D]\n"
+          "                                low-frequency stiffness d tau / d q: linear, and by\n"
+          "                                moving q by D and settling the model\n"
+          "  bode IN OUT [--f 0.1:100:200] frequency response in Hz (delays exact)\n"
           "\n"
           "Times take units (--sample 0.5ms); a bare number is SI (seconds). Options are\n"
           "written --flag value or --flag=value. Exit status: 0 on success, 1 when the\n"
@@ -464,6 +499,11 @@ static int configure(nm_sim *sim, const nm_model *m, const nm_cli *cli)
         if ((st = nm_sim_set_tolerances(sim, rtol, atol)))
             return usage_error("%s", nm_sim_error(sim));
     }
+    if (cli->start) {
+        if (strcmp(cli->start, "equilibrium") != 0 && strcmp(cli->start, "initial") != 0)
+            return usage_error("--start: expected equilibrium or initial, got '%s'", cli->start);
+        nm_sim_start_at_rest(sim, strcmp(cli->start, "equilibrium") == 0);
+    }
     if (cli->delays) {
         char *end = NULL;
         if (strcmp(cli->delays, "exact") == 0)
@@ -504,6 +544,26 @@ static int configure(nm_sim *sim, const nm_model *m, const nm_cli *cli)
     return 0;
 }
 
+int nm__cli_configure(nm_sim *sim, int argc, char **argv)
+{
+    nm_cli cli;
+    memset(&cli, 0, sizeof cli);
+    cli.set = malloc((argc > 0 ? (size_t)argc : 1) * sizeof *cli.set);
+    if (cli.set == NULL) {
+        fputs("error: out of memory\n", stderr);
+        return 1;
+    }
+    int rc = parse_args(argc, argv, &cli);
+    if (rc == 0 && cli.help)
+        rc = usage_error("--help goes before the sub-command (see %s --help)", argv[0]);
+    if (rc == 0 && (cli.list || cli.out || cli.record))
+        rc = usage_error("--list, --out and --record apply to runs, not to sub-commands");
+    if (rc == 0)
+        rc = configure(sim, sim->model, &cli);
+    free(cli.set);
+    return rc;
+}
+
 int nm_main(int argc, char **argv, const nm_model *model)
 {
     if (model == NULL) {
@@ -518,6 +578,10 @@ int nm_main(int argc, char **argv, const nm_model *model)
     if (cli.set == NULL || sim == NULL) {
         fputs("error: out of memory\n", stderr);
         rc = 1;
+        goto done;
+    }
+    if (argc > 1 && argv[1][0] != '-') { /* a sub-command: equilibrium, eig, ... */
+        rc = nm__analysis_main(sim, argc - 1, argv + 1);
         goto done;
     }
     if ((rc = parse_args(argc, argv, &cli)))
@@ -543,7 +607,16 @@ int nm_main(int argc, char **argv, const nm_model *model)
         }
     }
     nm_sink sink = nm_csv_sink(out);
-    nm_status st = nm_sim_run(sim, &sink);
+    nm_status st = NM_OK;
+    if (nm__live_wanted(&cli.live)) { /* LCM, pacing: lcm_cli.c */
+        if ((rc = nm__live_run(sim, &cli.live, &sink, cli.out != NULL, &st))) {
+            if (out != stdout)
+                fclose(out);
+            goto done;
+        }
+    } else {
+        st = nm_sim_run(sim, &sink);
+    }
     if (out != stdout && fclose(out) != 0 && st == NM_OK) {
         fprintf(stderr, "error: could not write '%s': %s\n", cli.out, strerror(errno));
         rc = 1;

@@ -63,6 +63,12 @@ struct nm_delay_line {
     const double *z;            /* current filter states (nd * order) */
     double *u;                  /* each delay's current input, cached per evaluation */
     unsigned long *u_stamp, stamp;
+    /* Steady mode (analysis at an equilibrium): each delayed value is its
+     * quantity's current value (frozen == NULL) or frozen[i], plus pert[i]. */
+    int steady;
+    int no_history;             /* --start equilibrium: the equilibrium is the history */
+    const double *frozen;
+    double *pert;
     char error[256];            /* why a lookup failed (too deep), "" if none */
 };
 
@@ -194,7 +200,8 @@ nm_status nm__delays_create(nm_sim *sim, nm_delay_mode mode, int order, double t
     L->u = calloc(nd, sizeof *L->u);
     L->u_stamp = calloc(nd, sizeof *L->u_stamp);
     L->scratch = calloc(NM_DELAY_DEPTH * n, sizeof *L->scratch);
-    if (!L->T || !L->hist0 || !L->hist0_state || !L->u || !L->u_stamp || !L->scratch)
+    L->pert = calloc(nd, sizeof *L->pert);
+    if (!L->T || !L->hist0 || !L->hist0_state || !L->u || !L->u_stamp || !L->scratch || !L->pert)
         return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
     m->delay_times(sim->p, L->T);
     L->t_min = HUGE_VAL;
@@ -236,6 +243,7 @@ void nm__delays_free(nm_delay_line *L)
     free(L->shift_kink);
     free(L->shift);
     free(L->scratch);
+    free(L->pert);
     free(L->u_stamp);
     free(L->u);
     free(L->hist0_state);
@@ -361,8 +369,9 @@ void nm__delays_start(nm_delay_line *L, const nm_eval *ev, const double *x0, dou
     L->z = z0;
     for (int i = 0; i < L->nd; i++) {
         L->stamp++;
-        double h = L->model->delays[i].has_history ? L->model->delay_history(ev, i, 0.0)
-                                                   : L->model->delay_source(ev, i, 0.0, x0);
+        double h = L->model->delays[i].has_history && !L->no_history
+                       ? L->model->delay_history(ev, i, 0.0)
+                       : L->model->delay_source(ev, i, 0.0, x0);
         double *zi = z0 + (size_t)i * (size_t)L->order;
         memset(zi, 0, (size_t)L->order * sizeof *zi);
         zi[0] = h / L->a[0];
@@ -406,6 +415,8 @@ double nm_delayed(const nm_eval *ev, int i, double t, const double *x)
     if (L == NULL)
         return NAN;
     double T = L->T[i];
+    if (L->steady) /* at an equilibrium x(t - T) = x(t) */
+        return (L->frozen != NULL ? L->frozen[i] : L->model->delay_source(ev, i, t, x)) + L->pert[i];
     if (T <= 0.0)
         return L->model->delay_source(ev, i, t, x);
     if (L->mode == NM_DELAY_PADE) {
@@ -420,7 +431,7 @@ double nm_delayed(const nm_eval *ev, int i, double t, const double *x)
     }
     double s = t - T;
     if (s < 0.0) {
-        if (L->model->delays[i].has_history)
+        if (L->model->delays[i].has_history && !L->no_history)
             return L->model->delay_history(ev, i, s);
         return history_at_zero(L, ev, i, x);
     }
@@ -518,6 +529,49 @@ double nm__delays_next_break(const nm_delay_line *L, const nm_model *m, const nm
             break; /* sorted */
         }
     return best;
+}
+
+void nm__delays_without_history(nm_delay_line *L)
+{
+    if (L != NULL)
+        L->no_history = 1;
+}
+
+void nm__delays_steady(nm_delay_line *L, const double *frozen)
+{
+    if (L == NULL)
+        return;
+    L->steady = 1;
+    L->frozen = frozen;
+}
+
+void nm__delays_perturb(nm_delay_line *L, int i, double h)
+{
+    if (L != NULL)
+        L->pert[i] = h;
+}
+
+const double *nm__delays_times(const nm_delay_line *L)
+{
+    return L != NULL ? L->T : NULL;
+}
+
+int nm__delays_pade_order(const nm_delay_line *L)
+{
+    return L != NULL ? L->order : 0;
+}
+
+void nm__delays_rest(nm_delay_line *L, const nm_eval *ev, const double *x, double *z)
+{
+    if (L == NULL || L->mode != NM_DELAY_PADE)
+        return;
+    L->z = z;
+    for (int i = 0; i < L->nd; i++) {
+        L->stamp++;
+        double *zi = z + (size_t)i * (size_t)L->order;
+        memset(zi, 0, (size_t)L->order * sizeof *zi);
+        zi[0] = L->model->delay_source(ev, i, 0.0, x) / L->a[0];
+    }
 }
 
 double nm__delays_state_scale(const nm_delay_line *L, int k)

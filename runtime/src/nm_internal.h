@@ -24,6 +24,13 @@ struct nm_sim {
     double rtol, atol;
     nm_delay_mode delay_mode;
     int pade_order;             /* 1..8 in Padé mode */
+    /* Analysis hooks into a run: inputs held at these values (n_input, NaN =
+     * as bound; NULL: none), the state to start from instead of the initial
+     * one (n_state; NULL: none), and where to leave the final state. */
+    const double *hold_inputs;
+    const double *start_state;
+    double *final_state;
+    int start_equilibrium;      /* --start equilibrium: runs start at rest */
     int n_record;
     int *record;                /* signal indices */
     int record_user;            /* nm_sim_record replaced the experiment's list */
@@ -111,6 +118,19 @@ void nm__delays_start(nm_delay_line *L, const nm_eval *ev, const double *x0, dou
  * writes d^k x/dt^k (t) / k! for k = 0..q at stride n_state. Steps older than
  * t_oldest_needed minus the longest delay are dropped. NULL: out of memory. */
 double *nm__delays_new_step(nm_delay_line *L, double t, int q, double t_oldest_needed);
+/* Ignore declared histories: before t = T every delay reads its quantity's
+ * value at t = 0 (a run started at an equilibrium). */
+void nm__delays_without_history(nm_delay_line *L);
+/* Steady mode, for analysis at an equilibrium: every delayed value is
+ * frozen[i] (or, with frozen NULL, its quantity's current value) plus the
+ * perturbation set by nm__delays_perturb. */
+void nm__delays_steady(nm_delay_line *L, const double *frozen);
+void nm__delays_perturb(nm_delay_line *L, int i, double h);
+/* The delay times of this run, and the Padé order (0 in exact mode). */
+const double *nm__delays_times(const nm_delay_line *L);
+int nm__delays_pade_order(const nm_delay_line *L);
+/* Padé mode: z (nd * order states) at rest for the model state x. */
+void nm__delays_rest(nm_delay_line *L, const nm_eval *ev, const double *x, double *z);
 /* Typical magnitude of Padé state k (that of its delay's quantity). */
 double nm__delays_state_scale(const nm_delay_line *L, int k);
 /* Steps held now (the ring buffer's fill). */
@@ -126,5 +146,30 @@ void nm__delays_pade_rhs(nm_delay_line *L, const nm_eval *ev, double t, const do
  * solver need only stop there, not restart. */
 double nm__delays_next_break(const nm_delay_line *L, const nm_model *m, const nm_eval *ev,
                              double t, int *kink);
+
+/* cli.c: apply the simulator's common flags (argv[0] is the program or
+ * sub-command name); 0, or the exit code after printing the reason. */
+int nm__cli_configure(nm_sim *sim, int argc, char **argv);
+/* cli_analysis.c: run a sub-command (argv[0] is its name); the exit code. */
+int nm__analysis_main(nm_sim *sim, int argc, char **argv);
+
+/* analysis.c: replace lin's matrices by the Padé-augmented system's. */
+nm_status nm__linearise_pade(nm_sim *sim, nm_linear *lin);
+
+/* ------------------------------------------------------------ lcm_cli.c */
+
+/* The live flags as typed (NULL: not given). */
+typedef struct nm__live_flags {
+    const char *lcm, *channel, *rate, *realtime, *log;
+    int realtime_on;            /* --realtime given (its factor may be NULL: 1) */
+} nm__live_flags;
+
+/* Were any of --lcm, --lcm-log, --realtime given? */
+int nm__live_wanted(const nm__live_flags *f);
+/* Run with an nm_lcm_sink around csv (which gets rows only if csv_wanted;
+ * its end is called in any case). 0 with the run's status in *st and the
+ * summary on stderr, or 2 after printing a bad flag (nothing simulated). */
+int nm__live_run(nm_sim *sim, const nm__live_flags *f, nm_sink *csv, int csv_wanted,
+                 nm_status *st);
 
 #endif /* NM_INTERNAL_H */

@@ -334,6 +334,14 @@ nm_status nm_sim_set_delays(nm_sim *sim, nm_delay_mode mode, int pade_order)
     return NM_OK;
 }
 
+nm_status nm_sim_start_at_rest(nm_sim *sim, int on)
+{
+    if (sim == NULL)
+        return NM_ERR_USAGE;
+    sim->start_equilibrium = on != 0;
+    return NM_OK;
+}
+
 double nm__t_end(const nm_sim *sim)
 {
     if (!isnan(sim->t_end_user))

@@ -44,6 +44,13 @@ typedef struct nm_run {
     int *record;
     const char **names, **units;
     double *signals, *values;
+    /* Live inputs (nm_sim_run_live; all NULL/0 without): the run's own
+     * inputs, params and their given flags, which the controller changes
+     * at a stop, and whether it has asked for one. */
+    const nm_live *live;
+    double *live_input, *live_p;
+    unsigned char *live_given;
+    int live_waiting;
 } nm_run;
 
 /* ------------------------------------------------------- checking SUNDIALS */
@@ -292,7 +299,10 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
         return st;
 
     double *x0 = N_VGetArrayPointer(r->y);
-    m->initial(&r->ev, x0);
+    if (r->sim->start_state != NULL)
+        memcpy(x0, r->sim->start_state, (size_t)m->n_state * sizeof *x0);
+    else
+        m->initial(&r->ev, x0);
     for (int i = 0; i < m->n_state; i++)
         if (!isfinite(x0[i]))
             return nm__fail(r->sim, NM_ERR_SOLVER, "the initial value of %s%s%s%s is %g",
@@ -347,6 +357,9 @@ static void run_free(nm_run *r)
         N_VDestroy(r->y);
     if (r->ctx != NULL)
         SUNContext_Free(&r->ctx);
+    free(r->live_given);
+    free(r->live_p);
+    free(r->live_input);
     free(r->values);
     free(r->signals);
     free(r->units);
@@ -468,6 +481,48 @@ static nm_status emit_row(nm_run *r, const nm_sink *sink, double t_row, double t
     return NM_OK;
 }
 
+/* The run's own copies of inputs and params for a live controller (its
+ * inputs start as the sim's held ones, if any). */
+static nm_status live_alloc(nm_run *r, const nm_live *live)
+{
+    const nm_model *m = r->model;
+    size_t ni = m->n_input > 0 ? (size_t)m->n_input : 1, np = m->n_param > 0 ? (size_t)m->n_param : 1;
+    r->live_input = malloc(ni * sizeof *r->live_input);
+    r->live_p = malloc(np * sizeof *r->live_p);
+    r->live_given = malloc(np);
+    if (!r->live_input || !r->live_p || !r->live_given)
+        return nm__fail(r->sim, NM_ERR_MEMORY, "out of memory");
+    for (int i = 0; i < m->n_input; i++)
+        r->live_input[i] = r->ev.input_override ? r->ev.input_override[i] : NAN;
+    if (m->n_param > 0) {
+        memcpy(r->live_p, r->sim->p, np * sizeof *r->live_p);
+        memcpy(r->live_given, r->sim->given, np);
+    }
+    r->live = live;
+    r->ev.input_override = r->live_input;
+    r->ev.p = r->live_p;
+    return NM_OK;
+}
+
+/* At a stop t (CVODE exactly there, y = x(t)): let the controller write its
+ * changes; params derived from a changed one follow it. */
+static nm_status live_apply(nm_run *r, double t)
+{
+    const nm_model *m = r->model;
+    const double *x = r->y ? N_VGetArrayPointer(r->y) : NULL;
+    r->live_waiting = 0;
+    nm__delays_bind(r->delays, x);
+    if (m->signals_at != NULL)
+        m->signals_at(&r->ev, t, x, r->signals);
+    nm_live_edit edit = {t, r->signals + m->n_state, r->live_input, r->live_p, r->live_given, 0};
+    nm_status st = r->live->apply(r->live->ctx, &edit);
+    if (st != NM_OK)
+        return nm__fail(r->sim, st, "live inputs at t = %g s failed (%s)", t, nm_status_str(st));
+    if (edit.changed && m->param_defaults != NULL)
+        m->param_defaults(r->live_p, r->live_given);
+    return NM_OK;
+}
+
 /*
  * Samples at t = k * sample (computed, not accumulated) and last at t_end.
  * Each continuity segment [t_seg, b) is integrated with CVODE's stop time at
@@ -508,7 +563,10 @@ static nm_status integrate(nm_run *r, const nm_sink *sink, double t_end, double 
             }
             t_cur = b;
             r->ev.t_seg = b;
-            if (has_solver && !kink
+            int live_now = r->live_waiting; /* live changes go in here, so restart */
+            if (live_now && (st = live_apply(r, b)))
+                return st;
+            if (has_solver && (!kink || live_now)
                 && (st = sun_check(r, CVodeReInit(r->cvode, b, r->y), "CVodeReInit")))
                 return st;
             fresh = 1;
@@ -532,10 +590,39 @@ static nm_status integrate(nm_run *r, const nm_sink *sink, double t_end, double 
             return st;
         if (last)
             return NM_OK;
+        /* Live inputs: a controller with changes waiting makes the next
+         * sample a breakpoint (unless one comes first), and the changes go in
+         * at the restart above. CVODE may have stepped past that sample
+         * already: then it interpolates there (CV_NORMAL), except with exact
+         * delays, whose stored history must not reach beyond a restart: they
+         * stop at the first sample CVODE has not passed. */
+        if (r->live != NULL && !r->live_waiting && r->live->poll(r->live->ctx, ts)) {
+            double tn = ts;
+            if (has_solver && (st = sun_check(r, CVodeGetCurrentTime(r->cvode, &tn),
+                                              "CVodeGetCurrentTime")))
+                return st;
+            double k_stop = (double)(k + 1);
+            if (r->record_steps && k_stop * sample < tn)
+                k_stop = ceil(tn / sample - 1e-9);
+            double t_stop = fmin(k_stop * sample, t_end);
+            r->live_waiting = 1;
+            if (t_stop < b) {
+                b = t_stop;
+                kink = 0;
+                if (has_solver && b > tn
+                    && (st = sun_check(r, CVodeSetStopTime(r->cvode, b), "CVodeSetStopTime")))
+                    return st;
+            }
+        }
     }
 }
 
 nm_status nm_sim_run(nm_sim *sim, const nm_sink *sink)
+{
+    return nm_sim_run_live(sim, sink, NULL);
+}
+
+nm_status nm_sim_run_live(nm_sim *sim, const nm_sink *sink, const nm_live *live)
 {
     if (sim == NULL) {
         if (sink != NULL && sink->end != NULL)
@@ -551,6 +638,7 @@ nm_status nm_sim_run(nm_sim *sim, const nm_sink *sink)
     r.ev.p = sim->p;
     r.ev.experiment = sim->experiment;
     r.ev.t_seg = 0.0;
+    r.ev.input_override = sim->hold_inputs;
     double t_end = nm__t_end(sim), sample = nm__sample(sim);
 
     nm_status st = NM_OK;
@@ -560,17 +648,35 @@ nm_status nm_sim_run(nm_sim *sim, const nm_sink *sink)
     if (st == NM_OK)
         st = nm__delays_create(sim, sim->delay_mode, sim->pade_order, t_end, &r.delays);
     r.ev.delays = r.delays;
+    if (sim->start_equilibrium)
+        nm__delays_without_history(r.delays);
     r.n_solve = m->n_state + nm__delays_n_aug(r.delays);
     r.record_steps = r.delays != NULL && sim->delay_mode == NM_DELAY_EXACT;
     if (st == NM_OK)
         st = run_alloc(&r);
+    if (st == NM_OK && live != NULL)
+        st = live_alloc(&r, live);
     if (st == NM_OK && sink != NULL && sink->begin != NULL) {
         st = sink->begin(sink->ctx, r.n_record, r.names, r.units);
         if (st != NM_OK)
             nm__fail(sim, st, "could not write the header (%s)", nm_status_str(st));
     }
+    double *x_rest = NULL; /* --start equilibrium */
+    if (st == NM_OK && sim->start_equilibrium && sim->start_state == NULL && m->n_state > 0) {
+        x_rest = malloc((size_t)m->n_state * sizeof *x_rest);
+        double residual;
+        st = x_rest == NULL ? nm__fail(sim, NM_ERR_MEMORY, "out of memory")
+                            : nm_equilibrium(sim, x_rest, &residual);
+        sim->start_state = x_rest;
+    }
     if (st == NM_OK)
         st = integrate(&r, sink, t_end, sample);
+    if (x_rest != NULL) {
+        sim->start_state = NULL;
+        free(x_rest);
+    }
+    if (sim->final_state != NULL && r.y != NULL && m->n_state > 0)
+        memcpy(sim->final_state, N_VGetArrayPointer(r.y), (size_t)m->n_state * sizeof(double));
     /* Every row computed so far has gone to the sink; close it in any case. */
     if (sink != NULL && sink->end != NULL) {
         nm_status end = sink->end(sink->ctx);

@@ -35,3 +35,5 @@ nm_add_runtime_test(test_csv test_csv.c)
 nm_add_runtime_test(test_cli test_cli.c)
 nm_add_runtime_test(test_harness_fails test_harness_fails.c WILL_FAIL)
 nm_add_runtime_test(test_delays test_delays.c)
+# The LCM sink over memq:// and its event log (needs lcm-gen's C types).
+nm_add_runtime_test(test_lcm test_lcm.c)

@@ -287,6 +287,161 @@ nm_status nm_sim_run(nm_sim *sim, const nm_sink *sink);
 nm_status nm_parse_quantity(const nm_model *model, const char *text, double *si,
                             double dim[NM_NDIM], char *err, size_t errlen);
 
+/* --------------------------------------------------------------- analysis */
+
+/**
+ * The linear model at an equilibrium (all matrices row-major). Without
+ * delays, or in Padé mode (then n counts the filter states too), x' = A x +
+ * B u, y = C x + D u. In exact mode the delayed values d_i are kept apart:
+ * x' = A x + B u + F d, y = C x + D u + G d, d_i = s_i(t - T_i) with
+ * s = S x + Su u + Sd d; nm_frequency_response uses e^(-jwT) for them.
+ */
+typedef struct nm_linear {
+    int n, n_model, m, p, nd;   /* states (model + Padé), model states, inputs, outputs, delays */
+    int pade_order;             /* 0: exact delays */
+    double *A, *B, *C, *D;      /* n x n, n x m, p x n, p x m */
+    double *F, *G, *S, *Su, *Sd, *T; /* exact delays: n x nd, p x nd, nd x n_model, nd x m, nd x nd, nd */
+    double *x;                  /* the equilibrium (n_model) */
+    double *u;                  /* the held inputs (all n_input of the model) */
+    double *y;                  /* the outputs there (p) */
+    int *inputs, *outputs;      /* model input indices, signal indices */
+    double residual;            /* of the equilibrium (1/s, scaled) */
+} nm_linear;
+
+/**
+ * The equilibrium of the selected experiment with its inputs held at their
+ * t = 0 values and delays transparent (x(t - T) = x): KINSOL from the
+ * initial state, else a settling run polished by KINSOL. x: n_state values
+ * out; *residual: the largest |x'_i| / scale_i (1/s).
+ */
+nm_status nm_equilibrium(nm_sim *sim, double *x, double *residual);
+/** As nm_equilibrium from x (in/out), with the states marked in fixed held. */
+nm_status nm_rest_with_fixed(nm_sim *sim, const unsigned char *fixed, double *x, double *residual);
+/** Linearise at the equilibrium (central differences); *out to be freed with nm_linear_free. */
+nm_status nm_linearise(nm_sim *sim, const int *inputs, int m, const int *outputs, int p,
+                       nm_linear **out);
+void nm_linear_free(nm_linear *lin);
+/** Eigenvalues (LAPACKE dgeev) of A: n real and imaginary parts; right
+ * eigenvectors (columns, LAPACK's packing for complex pairs) if vr != NULL. */
+nm_status nm_eigen(const nm_linear *lin, double *re, double *im, double *vr);
+/** 1 if state i is frozen: its row of A, B (and F) is zero, so x_i' = 0
+ * whatever x and u (e.g. a clamped load); its eigenvalue is 0. */
+int nm_linear_frozen(const nm_linear *lin, int i);
+/** A and C at DC with the delays resolved (e^0 = 1): the matrices of the
+ * model with every delay set to zero. */
+nm_status nm_linear_dc(const nm_linear *lin, double *A, double *C);
+/** H(j 2 pi f) from input in to output out (indices into lin's lists); exact
+ * delays as e^(-jwT) unless lin is in Padé form. */
+nm_status nm_frequency_response(const nm_linear *lin, int in, int out, double f_hz,
+                                double _Complex *h);
+/**
+ * Static stiffness by clamping and settling the nonlinear model: each
+ * position (an input index + n_state, or a state index) is moved by delta
+ * from lin's equilibrium, the rest settles (states marked in clamp stay
+ * put; for inputs clamp is ignored), and K[i][j] = d output_i / delta.
+ */
+nm_status nm_static_stiffness(nm_sim *sim, const nm_linear *lin, const int *positions, int np,
+                              const unsigned char *clamp, double delta, const int *outputs, int no,
+                              double *K);
+/** --start equilibrium: runs begin at the equilibrium, delays' histories filled with it. */
+nm_status nm_sim_start_at_rest(nm_sim *sim, int on);
+
+/* ------------------------------------------------- live inputs and LCM */
+
+/**
+ * What a live controller may change at a stop (nm_live.apply): the run's
+ * own copies, so the nm_sim's params are never touched.
+ */
+typedef struct nm_live_edit {
+    double t;                /* the stop: a sample time, where CVODE restarts */
+    const double *input_now; /* n_input: each input's value at t before this change */
+    double *input_override;  /* n_input: a value, or NaN for the model's own binding */
+    double *p;               /* n_param values (SI) */
+    unsigned char *given;    /* n_param: 1 where p is fixed; set it where you write p,
+                                and the params derived from it follow (param_defaults) */
+    int changed;             /* set to 1 when anything was written */
+} nm_live_edit;
+
+/**
+ * A live controller of a run. poll is called after every row but the last,
+ * with that row's t; nonzero asks for a stop at the next sample: CVODE lands
+ * exactly there (as at a stimulus breakpoint), apply writes the changes into
+ * edit, and the solver restarts (CVodeReInit) before that sample's row, which
+ * shows them. Changes hold to the end of the run. A jump in an input that a
+ * delay reads is not a breakpoint of the delayed value (CVODE's error test
+ * takes care of it).
+ */
+typedef struct nm_live {
+    void *ctx;
+    int (*poll)(void *ctx, double t);
+    nm_status (*apply)(void *ctx, nm_live_edit *edit);
+} nm_live;
+
+/** nm_sim_run with a live controller (NULL: exactly nm_sim_run). */
+nm_status nm_sim_run_live(nm_sim *sim, const nm_sink *sink, const nm_live *live);
+
+/**
+ * Streaming over LCM (https://lcm-proj.github.io). The message types are
+ * the .lcm files in runtime/lcm (package nm): frame_t on the frame channel
+ * (default "nm.<model>"), schema_t on CHANNEL.schema (at start, every second of
+ * simulation and of wall time, and on request), control_t read from
+ * CHANNEL.control (set an input or a param while the run goes on; applied at
+ * the next sample through nm_live) and event_t on CHANNEL.event (start,
+ * every control applied or rejected, the end with the real-time summary).
+ * The same handle paces rows to the wall clock (realtime) and writes an
+ * lcm-logger event log stamped in simulation time. One handle, one run.
+ */
+typedef struct nm_lcm_sink nm_lcm_sink;
+
+/** Zero is the default of every field. */
+typedef struct nm_lcm_sink_options {
+    const char *url;         /* LCM provider URL; "": LCM's default (LCM_DEFAULT_URL);
+                                NULL: no live LCM (only log_path and/or pacing) */
+    void *lcm;               /* an lcm_t * to publish on instead of url (borrowed, e.g. a
+                                test's memq://); NULL: create one from url */
+    const char *channel;     /* the frame channel; NULL: "nm.<model name>" */
+    double sample;           /* the run's sample interval (s), for the schema's rate */
+    int every;               /* publish every k-th row (decimation); 0: every row */
+    double realtime;         /* > 0: pace rows to the wall clock at this many simulated
+                                seconds per second; 0: as fast as possible */
+    const char *log_path;    /* write an event log here, stamped in simulation time */
+    const char *experiment;  /* for the schema; NULL: "" */
+    double t_end;            /* for the schema */
+    const nm_sim *sim;       /* for the schema's current param values; NULL: NaN */
+    const nm_sink *also;     /* rows also go to this sink (CSV), every also_every-th
+                                (0: every one); its begin/row/end are called by ours */
+    int also_every;
+    FILE *notices;           /* where rejected controls are reported; NULL: stderr */
+} nm_lcm_sink_options;
+
+/** Counts of a run so far. */
+typedef struct nm_lcm_sink_stats {
+    long rows, frames, schemas;
+    long overruns;           /* rows more than 1 ms behind the wall clock (realtime) */
+    double max_lag;          /* s, the furthest behind */
+    double wall;             /* s of wall time from the first row to the last */
+    long applied, rejected;  /* control messages */
+} nm_lcm_sink_stats;
+
+/**
+ * Open the provider and the log (a bad URL or an unwritable log fails here,
+ * before any simulation, with a one-line reason in err). *out is the
+ * caller's: free it with nm_lcm_sink_destroy after the run.
+ */
+nm_status nm_lcm_sink_create(const nm_model *model, const nm_lcm_sink_options *opt,
+                             nm_lcm_sink **out, char *err, size_t errlen);
+/** The sink to pass to nm_sim_run_live (its end() does not free the handle). */
+nm_sink nm_lcm_sink_rows(nm_lcm_sink *ls);
+/** The live controller reading CHANNEL.control. */
+nm_live nm_lcm_sink_live(nm_lcm_sink *ls);
+nm_lcm_sink_stats nm_lcm_sink_get_stats(const nm_lcm_sink *ls);
+/** "realtime x1: 10001 rows, 0 overruns (> 1 ms behind), max lag 0.3 ms, ..." */
+void nm_lcm_sink_summary(const nm_lcm_sink *ls, char *buf, size_t len);
+/** The frame channel in use; owned by ls. */
+const char *nm_lcm_sink_channel(const nm_lcm_sink *ls);
+/** NULL-safe; closes the log and (if it created it) the LCM instance. */
+void nm_lcm_sink_destroy(nm_lcm_sink *ls);
+
 /** The generated simulator's command line (see `--help`); returns the exit code. */
 int nm_main(int argc, char **argv, const nm_model *model);
 

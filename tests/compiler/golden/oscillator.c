@@ -125,7 +125,7 @@ static const nm_signal_info signals[] = {
 };
 
 /* Typical magnitude of each state (SI): its absolute tolerance is atol times this. */
-static const double state_scale[] = { 1.0, 1.0 };
+static const double state_scale[] = { 0.01, 1.0 };
 
 static const int outputs[] = { 0, 1, 5 };
 

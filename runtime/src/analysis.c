@@ -1,0 +1,827 @@
+/*
+ * Analysis at an equilibrium: the steady state (KINSOL, with a settling run
+ * as fallback), the linearisation by central differences, eigenvalues
+ * (LAPACKE dgeev), the frequency response with delays exact as e^(-jwT)
+ * (LAPACKE zgesv), and the low-frequency stiffness of van Soest-style
+ * stance models (seed 001, Appendix).
+ *
+ * Delays at an equilibrium are transparent: x(t - T) = x. For the linear
+ * model each delayed value d_i is an input of its own, so that
+ *   x' = A0 x + B0 u + F d,   y = C0 x + D0 u + G d,
+ *   d  = E(w) (S x + Su u + Sd d),   E = diag(e^(-jw T_i)),
+ * which is exact in the frequency domain and, with E = I, gives the DC gain.
+ * In Padé mode the augmented system (model and filter states) is
+ * differentiated as it stands.
+ */
+#include <complex.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include <kinsol/kinsol.h>
+#include <lapacke.h>
+#include <nvector/nvector_serial.h>
+#include <sunlinsol/sunlinsol_dense.h>
+#include <sunmatrix/sunmatrix_dense.h>
+
+#include "nm_internal.h"
+
+#ifndef M_PI
+#define M_PI 3.14159265358979323846
+#endif
+
+/* Largest scaled residual |f_i| / scale_i (1/s) that counts as rest. */
+#define NM_REST_TOL 1e-8
+/* Settling run of the fallback, in s. */
+#define NM_SETTLE_TIME 30.0
+
+/* An evaluation context at t = 0 with the inputs held (and perturbable). */
+typedef struct nm_point {
+    nm_sim *sim;
+    const nm_model *m;
+    nm_eval ev;
+    nm_delay_line *L;          /* steady (or Padé, for the augmented model) */
+    int n_aug;                 /* Padé states after the model's */
+    double *u;                 /* n_input held values (the override) */
+    double *y;                 /* n_signal */
+    double *f;                 /* n_state + n_aug */
+    const unsigned char *fixed; /* states held fixed in nm__rest (NULL: none) */
+    unsigned char *pinned;     /* fixed, or frozen (x' = 0 whatever x): pinned to pin */
+    double *pin;
+} nm_point;
+
+static void point_free(nm_point *pt)
+{
+    free(pt->pinned);
+    free(pt->pin);
+    nm__delays_free(pt->L);
+    free(pt->u);
+    free(pt->y);
+    free(pt->f);
+}
+
+static double state_scale(const nm_model *m, int i)
+{
+    double s = m->state_scale != NULL && i < m->n_state ? m->state_scale[i] : 1.0;
+    return s > 0.0 && isfinite(s) ? s : 1.0;
+}
+
+/* The held inputs: the experiment's values at t = 0 (evaluated at x0). */
+static nm_status point_init(nm_point *pt, nm_sim *sim, nm_delay_mode mode, int order)
+{
+    const nm_model *m = sim->model;
+    memset(pt, 0, sizeof *pt);
+    pt->sim = sim;
+    pt->m = m;
+    nm_status st = nm__delays_create(sim, mode, order, 0.0, &pt->L);
+    if (st)
+        return st;
+    if (mode == NM_DELAY_EXACT)
+        nm__delays_steady(pt->L, NULL);
+    pt->n_aug = nm__delays_n_aug(pt->L);
+    size_t ni = m->n_input > 0 ? (size_t)m->n_input : 1;
+    size_t ns = m->n_signal > 0 ? (size_t)m->n_signal : 1;
+    size_t nf = (size_t)(m->n_state + pt->n_aug) + 1;
+    pt->u = malloc(ni * sizeof *pt->u);
+    pt->y = malloc(ns * sizeof *pt->y);
+    pt->f = malloc(nf * sizeof *pt->f);
+    if (!pt->u || !pt->y || !pt->f)
+        return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    pt->ev.p = sim->p;
+    pt->ev.experiment = sim->experiment;
+    pt->ev.t_seg = 0.0;
+    pt->ev.delays = pt->L;
+    for (int i = 0; i < m->n_input; i++)
+        pt->u[i] = sim->hold_inputs != NULL ? sim->hold_inputs[i] : NAN;
+    pt->ev.input_override = pt->u;
+    return NM_OK;
+}
+
+/* u = the inputs' values at t = 0 (where not already held). */
+static void point_hold_inputs(nm_point *pt, const double *x)
+{
+    const nm_model *m = pt->m;
+    if (m->n_input == 0 || m->signals_at == NULL)
+        return;
+    m->signals_at(&pt->ev, 0.0, x, pt->y);
+    for (int i = 0; i < m->n_input; i++)
+        if (isnan(pt->u[i]))
+            pt->u[i] = pt->y[m->n_state + i];
+}
+
+/* f = x' at (0, x); x has n_state + n_aug entries. */
+static void point_rhs(nm_point *pt, const double *x, double *f)
+{
+    nm__delays_bind(pt->L, x);
+    pt->m->rhs(&pt->ev, 0.0, x, f);
+    if (pt->n_aug > 0)
+        nm__delays_pade_rhs(pt->L, &pt->ev, 0.0, x, f + pt->m->n_state);
+}
+
+static double residual_norm(nm_point *pt, const double *x, int *worst)
+{
+    point_rhs(pt, x, pt->f);
+    double r = 0.0;
+    *worst = -1;
+    for (int i = 0; i < pt->m->n_state; i++) {
+        if (pt->fixed != NULL && pt->fixed[i])
+            continue;
+        double v = fabs(pt->f[i]) / state_scale(pt->m, i);
+        if (!(v <= r)) {
+            r = v;
+            *worst = i;
+        }
+    }
+    return r;
+}
+
+/* -------------------------------------------------------------- KINSOL */
+
+static int kin_residual(N_Vector u, N_Vector fval, void *data)
+{
+    nm_point *pt = data;
+    const nm_model *m = pt->m;
+    double *x = N_VGetArrayPointer(u), *f = N_VGetArrayPointer(fval);
+    point_rhs(pt, x, pt->f);
+    for (int i = 0; i < m->n_state; i++) {
+        /* a pinned state's equation is x_i = pin_i, which keeps J regular */
+        f[i] = pt->pinned[i] ? (x[i] - pt->pin[i]) : pt->f[i];
+        if (!isfinite(f[i]))
+            return 1; /* recoverable: the line search backs off */
+    }
+    return 0;
+}
+
+static void kin_quiet(int code, const char *module, const char *function, char *msg, void *data)
+{
+    (void)code, (void)module, (void)function, (void)msg, (void)data;
+}
+
+/* Polish x to rest with KINSOL (Newton, dense, line search); 0 on success. */
+static int kinsol_polish(nm_point *pt, double *x)
+{
+    const nm_model *m = pt->m;
+    sunindextype n = m->n_state;
+    SUNContext ctx = NULL;
+    if (SUNContext_Create(NULL, &ctx) != 0)
+        return -1;
+    N_Vector u = N_VMake_Serial(n, x, ctx), us = N_VNew_Serial(n, ctx), fs = N_VNew_Serial(n, ctx);
+    SUNMatrix J = SUNDenseMatrix(n, n, ctx);
+    SUNLinearSolver LS = u ? SUNLinSol_Dense(u, J, ctx) : NULL;
+    void *kin = KINCreate(ctx);
+    int flag = -1;
+    if (u && us && fs && J && LS && kin) {
+        double *a = N_VGetArrayPointer(us), *b = N_VGetArrayPointer(fs);
+        for (int i = 0; i < m->n_state; i++) {
+            a[i] = 1.0 / state_scale(m, i);
+            b[i] = 1.0 / state_scale(m, i);
+        }
+        if (KINInit(kin, kin_residual, u) == KIN_SUCCESS && KINSetUserData(kin, pt) == KIN_SUCCESS
+            && KINSetErrHandlerFn(kin, kin_quiet, NULL) == KIN_SUCCESS
+            && KINSetLinearSolver(kin, LS, J) == KIN_SUCCESS
+            && KINSetFuncNormTol(kin, 0.01 * NM_REST_TOL) == KIN_SUCCESS
+            && KINSetScaledStepTol(kin, 1e-15) == KIN_SUCCESS
+            && KINSetNumMaxIters(kin, 500) == KIN_SUCCESS)
+            flag = KINSol(kin, u, KIN_LINESEARCH, us, fs);
+    }
+    KINFree(&kin);
+    SUNLinSolFree(LS);
+    SUNMatDestroy(J);
+    N_VDestroy(fs);
+    N_VDestroy(us);
+    N_VDestroy(u);
+    SUNContext_Free(&ctx);
+    return flag >= 0 ? 0 : -1;
+}
+
+/* Pin the fixed states and the frozen ones: those whose derivative is zero
+ * and stays zero when any state moves (a clamped load), which would make
+ * the Jacobian singular; they keep their values. */
+static int pin_states(nm_point *pt, const double *x)
+{
+    const nm_model *m = pt->m;
+    int n = m->n_state;
+    pt->pinned = calloc((size_t)n + 1, 1);
+    pt->pin = malloc(((size_t)n + 1) * sizeof *pt->pin);
+    double *xp = malloc(((size_t)n + 1) * sizeof *xp), *f0 = malloc(((size_t)n + 1) * sizeof *f0);
+    double *f1 = malloc(((size_t)n + pt->n_aug + 1) * sizeof *f1);
+    if (!pt->pinned || !pt->pin || !xp || !f0 || !f1) {
+        free(xp), free(f0), free(f1);
+        return -1;
+    }
+    memcpy(pt->pin, x, (size_t)n * sizeof *x);
+    memcpy(xp, x, (size_t)n * sizeof *x);
+    point_rhs(pt, x, f1);
+    memcpy(f0, f1, (size_t)n * sizeof *f0);
+    for (int i = 0; i < n; i++)
+        pt->pinned[i] = f0[i] == 0.0;
+    for (int j = 0; j < n; j++) {
+        xp[j] = x[j] + 1e-3 * state_scale(m, j) + 1e-3 * fabs(x[j]);
+        point_rhs(pt, xp, f1);
+        xp[j] = x[j];
+        for (int i = 0; i < n; i++)
+            if (f1[i] != f0[i])
+                pt->pinned[i] = 0;
+    }
+    for (int i = 0; pt->fixed != NULL && i < n; i++)
+        pt->pinned[i] |= pt->fixed[i];
+    free(xp), free(f0), free(f1);
+    return 0;
+}
+
+/* Rest from x (in/out): KINSOL, else a settling run polished by KINSOL. */
+static nm_status rest(nm_point *pt, double *x, double *residual)
+{
+    nm_sim *sim = pt->sim;
+    const nm_model *m = pt->m;
+    int worst;
+    double *trial = malloc((size_t)m->n_state * sizeof *trial);
+    if (trial == NULL || pin_states(pt, x) != 0) {
+        free(trial);
+        return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    }
+    memcpy(trial, x, (size_t)m->n_state * sizeof *trial);
+    if (kinsol_polish(pt, trial) == 0 && residual_norm(pt, trial, &worst) <= NM_REST_TOL) {
+        memcpy(x, trial, (size_t)m->n_state * sizeof *x);
+        *residual = residual_norm(pt, x, &worst);
+        free(trial);
+        return NM_OK;
+    }
+    /* A settling run with the inputs held, then KINSOL from where it ends:
+     * Newton from a cold start can stall on the kinks of Hill curves. */
+    if (pt->fixed == NULL) {
+        double t_end = sim->t_end_user, sample = sim->sample_user;
+        const double *hold = sim->hold_inputs, *start = sim->start_state;
+        int start_eq = sim->start_equilibrium;
+        sim->t_end_user = NM_SETTLE_TIME;
+        sim->sample_user = NM_SETTLE_TIME;
+        sim->hold_inputs = pt->u;
+        sim->start_state = x;
+        sim->final_state = trial;
+        sim->start_equilibrium = 0;
+        nm_status st = nm_sim_run(sim, NULL);
+        sim->t_end_user = t_end;
+        sim->sample_user = sample;
+        sim->hold_inputs = hold;
+        sim->start_state = start;
+        sim->final_state = NULL;
+        sim->start_equilibrium = start_eq;
+        if (st == NM_OK) {
+            for (int i = 0; i < m->n_state; i++) /* pinned states keep their values */
+                if (pt->pinned[i])
+                    trial[i] = pt->pin[i];
+            kinsol_polish(pt, trial);
+            if (residual_norm(pt, trial, &worst) <= NM_REST_TOL) {
+                memcpy(x, trial, (size_t)m->n_state * sizeof *x);
+                *residual = residual_norm(pt, x, &worst);
+                free(trial);
+                return NM_OK;
+            }
+        }
+    }
+    *residual = residual_norm(pt, trial, &worst);
+    free(trial);
+    if (worst < 0)
+        return nm__fail(sim, NM_ERR_SOLVER, "no equilibrium found: the right-hand side is not "
+                        "finite near the initial state");
+    return nm__fail(sim, NM_ERR_SOLVER, "no equilibrium found: after KINSOL and a %g s settling "
+                    "run the state %s (%s) still changes by %.3g of its scale per second",
+                    NM_SETTLE_TIME, m->signals[worst].name, m->signals[worst].where, *residual);
+}
+
+nm_status nm_equilibrium(nm_sim *sim, double *x, double *residual)
+{
+    if (sim == NULL || x == NULL || residual == NULL)
+        return NM_ERR_USAGE;
+    const nm_model *m = sim->model;
+    nm_point pt;
+    nm_status st = point_init(&pt, sim, NM_DELAY_EXACT, 0);
+    if (st == NM_OK) {
+        if (sim->start_state != NULL)
+            memcpy(x, sim->start_state, (size_t)m->n_state * sizeof *x);
+        else
+            m->initial(&pt.ev, x);
+        point_hold_inputs(&pt, x);
+        st = rest(&pt, x, residual);
+    }
+    point_free(&pt);
+    return st;
+}
+
+/* ------------------------------------------------------- linearisation */
+
+void nm_linear_free(nm_linear *lin)
+{
+    if (lin == NULL)
+        return;
+    free(lin->A);
+    free(lin->B);
+    free(lin->C);
+    free(lin->D);
+    free(lin->F);
+    free(lin->G);
+    free(lin->S);
+    free(lin->Su);
+    free(lin->Sd);
+    free(lin->T);
+    free(lin->x);
+    free(lin->u);
+    free(lin->y);
+    free(lin->inputs);
+    free(lin->outputs);
+    free(lin);
+}
+
+static double step_for(double v, double scale)
+{
+    /* A small step, sqrt(eps) of the size: models have kinks exactly at their
+     * equilibria (a Hill muscle's force-velocity branches meet at v = 0, with
+     * equal slopes but different curvatures), where a central difference is
+     * only first-order accurate; and the DC gain of a stiff tendon in series
+     * with a soft muscle amplifies Jacobian errors fifty-fold. */
+    return 1.5e-8 * fmax(fabs(v), scale);
+}
+
+/* Columns of d(f, y)/d(something) by central differences: set(+h), eval,
+ * set(-h), eval. eval writes the n_f derivatives and the p outputs. */
+typedef struct fd_target {
+    nm_point *pt;
+    double *x;                 /* n_x, perturbed in place */
+    const int *outputs;
+    int p;
+    int aug;                   /* include Padé states */
+} fd_target;
+
+static void eval_f_y(fd_target *t, double *f, double *y)
+{
+    nm_point *pt = t->pt;
+    point_rhs(pt, t->x, f);
+    if (t->p > 0) {
+        nm__delays_bind(pt->L, t->x);
+        pt->m->signals_at(&pt->ev, 0.0, t->x, pt->y);
+        for (int k = 0; k < t->p; k++)
+            y[k] = pt->y[t->outputs[k]];
+    }
+}
+
+/* Column j of [df; dy] for a perturbation of *v by +-h. */
+static void fd_column(fd_target *t, double *v, double h, int nf, double *df, int ldf,
+                      double *dy, int ldy, int col, double *work)
+{
+    double keep = *v;
+    double *fp = work, *fm = work + nf, *yp = work + 2 * nf, *ym = yp + t->p;
+    *v = keep + h;
+    eval_f_y(t, fp, yp);
+    *v = keep - h;
+    eval_f_y(t, fm, ym);
+    *v = keep;
+    for (int i = 0; i < nf; i++)
+        df[(size_t)i * (size_t)ldf + (size_t)col] = (fp[i] - fm[i]) / (2 * h);
+    for (int k = 0; k < t->p; k++)
+        dy[(size_t)k * (size_t)ldy + (size_t)col] = (yp[k] - ym[k]) / (2 * h);
+}
+
+/* The delayed quantities s_i at (x, u) with the inner delays frozen. */
+static void eval_sources(nm_point *pt, const double *x, double *s)
+{
+    for (int i = 0; i < pt->m->n_delay; i++)
+        s[i] = pt->m->delay_source(&pt->ev, i, 0.0, x);
+}
+
+nm_status nm_linearise(nm_sim *sim, const int *inputs, int m_in, const int *outputs, int p,
+                       nm_linear **out)
+{
+    if (sim == NULL || out == NULL || m_in < 0 || p < 0)
+        return NM_ERR_USAGE;
+    *out = NULL;
+    const nm_model *m = sim->model;
+    int n = m->n_state, nd = m->n_delay;
+    for (int k = 0; k < m_in; k++)
+        if (inputs[k] < 0 || inputs[k] >= m->n_input)
+            return nm__fail(sim, NM_ERR_NAME, "input %d is not an input of the model", inputs[k]);
+    for (int k = 0; k < p; k++)
+        if (outputs[k] < 0 || outputs[k] >= m->n_signal)
+            return nm__fail(sim, NM_ERR_NAME, "output %d is not a signal of the model", outputs[k]);
+    nm_linear *lin = calloc(1, sizeof *lin);
+    if (lin == NULL)
+        return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    lin->n_model = n;
+    lin->m = m_in;
+    lin->p = p;
+    lin->nd = nd;
+    lin->x = calloc((size_t)n + 1, sizeof *lin->x);
+    lin->u = calloc((size_t)m->n_input + 1, sizeof *lin->u);
+    lin->y = calloc((size_t)p + 1, sizeof *lin->y);
+    lin->inputs = calloc((size_t)m_in + 1, sizeof *lin->inputs);
+    lin->outputs = calloc((size_t)p + 1, sizeof *lin->outputs);
+    if (!lin->x || !lin->u || !lin->y || !lin->inputs || !lin->outputs) {
+        nm_linear_free(lin);
+        return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    }
+    memcpy(lin->inputs, inputs, (size_t)m_in * sizeof *inputs);
+    memcpy(lin->outputs, outputs, (size_t)p * sizeof *outputs);
+
+    nm_status st = nm_equilibrium(sim, lin->x, &lin->residual);
+    nm_point pt;
+    int have_pt = 0;
+    if (st == NM_OK) {
+        st = point_init(&pt, sim, NM_DELAY_EXACT, 0);
+        have_pt = 1;
+    }
+    if (st == NM_OK) {
+        point_hold_inputs(&pt, lin->x);
+        memcpy(lin->u, pt.u, (size_t)m->n_input * sizeof *lin->u);
+        nm__delays_bind(pt.L, lin->x);
+        m->signals_at(&pt.ev, 0.0, lin->x, pt.y);
+        for (int k = 0; k < p; k++)
+            lin->y[k] = pt.y[outputs[k]];
+    }
+    /* The delay-resolved model: delays frozen at their equilibrium values. */
+    double *frozen = NULL, *work = NULL, *s_p = NULL, *s_m = NULL;
+    if (st == NM_OK) {
+        size_t sz = (size_t)(nd > 0 ? nd : 1);
+        frozen = calloc(sz, sizeof *frozen);
+        s_p = calloc(sz, sizeof *s_p);
+        s_m = calloc(sz, sizeof *s_m);
+        work = calloc(2 * (size_t)(n + 1) + 2 * (size_t)(p + 1) + 8, sizeof *work);
+        lin->A = calloc((size_t)n * (size_t)n + 1, sizeof *lin->A);
+        lin->B = calloc((size_t)n * (size_t)m_in + 1, sizeof *lin->B);
+        lin->C = calloc((size_t)p * (size_t)n + 1, sizeof *lin->C);
+        lin->D = calloc((size_t)p * (size_t)m_in + 1, sizeof *lin->D);
+        lin->F = calloc((size_t)n * sz, sizeof *lin->F);
+        lin->G = calloc((size_t)(p + 1) * sz, sizeof *lin->G);
+        lin->S = calloc(sz * (size_t)(n + 1), sizeof *lin->S);
+        lin->Su = calloc(sz * (size_t)(m_in + 1), sizeof *lin->Su);
+        lin->Sd = calloc(sz * sz, sizeof *lin->Sd);
+        lin->T = calloc(sz, sizeof *lin->T);
+        if (!frozen || !s_p || !s_m || !work || !lin->A || !lin->B || !lin->C || !lin->D || !lin->F
+            || !lin->G || !lin->S || !lin->Su || !lin->Sd || !lin->T)
+            st = nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    }
+    if (st == NM_OK) {
+        if (nd > 0) {
+            eval_sources(&pt, lin->x, frozen);
+            memcpy(lin->T, nm__delays_times(pt.L), (size_t)nd * sizeof *lin->T);
+            nm__delays_steady(pt.L, frozen);
+        }
+        fd_target t = {&pt, lin->x, outputs, p, 0};
+        lin->n = n;
+        for (int j = 0; j < n; j++)
+            fd_column(&t, &lin->x[j], step_for(lin->x[j], state_scale(m, j)), n, lin->A, n,
+                      lin->C, n, j, work);
+        for (int j = 0; j < m_in; j++) {
+            double *v = &pt.u[inputs[j]];
+            fd_column(&t, v, step_for(*v, 1e-3), n, lin->B, m_in, lin->D, m_in, j, work);
+        }
+        for (int j = 0; j < nd; j++) { /* F, G: the delayed values as inputs */
+            double h = step_for(frozen[j], 1e-3);
+            double *fp = work, *fm = work + n, *yp = work + 2 * n, *ym = yp + p;
+            nm__delays_perturb(pt.L, j, h);
+            eval_f_y(&t, fp, yp);
+            nm__delays_perturb(pt.L, j, -h);
+            eval_f_y(&t, fm, ym);
+            nm__delays_perturb(pt.L, j, 0.0);
+            for (int i = 0; i < n; i++)
+                lin->F[(size_t)i * (size_t)nd + (size_t)j] = (fp[i] - fm[i]) / (2 * h);
+            for (int k = 0; k < p; k++)
+                lin->G[(size_t)k * (size_t)nd + (size_t)j] = (yp[k] - ym[k]) / (2 * h);
+        }
+        /* S, Su, Sd: how each delayed quantity depends on x, u and inner delays */
+        for (int j = 0; j < n && nd > 0; j++) {
+            double keep = lin->x[j], h = step_for(keep, state_scale(m, j));
+            lin->x[j] = keep + h;
+            eval_sources(&pt, lin->x, s_p);
+            lin->x[j] = keep - h;
+            eval_sources(&pt, lin->x, s_m);
+            lin->x[j] = keep;
+            for (int i = 0; i < nd; i++)
+                lin->S[(size_t)i * (size_t)n + (size_t)j] = (s_p[i] - s_m[i]) / (2 * h);
+        }
+        for (int j = 0; j < m_in && nd > 0; j++) {
+            double *v = &pt.u[inputs[j]], keep = *v, h = step_for(keep, 1e-3);
+            *v = keep + h;
+            eval_sources(&pt, lin->x, s_p);
+            *v = keep - h;
+            eval_sources(&pt, lin->x, s_m);
+            *v = keep;
+            for (int i = 0; i < nd; i++)
+                lin->Su[(size_t)i * (size_t)m_in + (size_t)j] = (s_p[i] - s_m[i]) / (2 * h);
+        }
+        for (int j = 0; j < nd; j++) {
+            double h = step_for(frozen[j], 1e-3);
+            nm__delays_perturb(pt.L, j, h);
+            eval_sources(&pt, lin->x, s_p);
+            nm__delays_perturb(pt.L, j, -h);
+            eval_sources(&pt, lin->x, s_m);
+            nm__delays_perturb(pt.L, j, 0.0);
+            for (int i = 0; i < nd; i++)
+                lin->Sd[(size_t)i * (size_t)nd + (size_t)j] = (s_p[i] - s_m[i]) / (2 * h);
+        }
+    }
+    if (have_pt)
+        point_free(&pt);
+    free(frozen);
+    free(s_p);
+    free(s_m);
+    free(work);
+    if (st == NM_OK && nd > 0 && sim->delay_mode == NM_DELAY_PADE)
+        st = nm__linearise_pade(sim, lin);
+    if (st != NM_OK) {
+        nm_linear_free(lin);
+        return st;
+    }
+    *out = lin;
+    return NM_OK;
+}
+
+/* Padé mode: replace A, B, C, D by those of the augmented system (model and
+ * filter states), differentiated at the equilibrium with the filters at rest. */
+nm_status nm__linearise_pade(nm_sim *sim, nm_linear *lin)
+{
+    const nm_model *m = sim->model;
+    nm_point pt;
+    nm_status st = point_init(&pt, sim, NM_DELAY_PADE, sim->pade_order);
+    int n = m->n_state + pt.n_aug, p = lin->p, m_in = lin->m;
+    double *x = NULL, *work = NULL, *A = NULL, *B = NULL, *C = NULL, *D = NULL;
+    if (st == NM_OK) {
+        memcpy(pt.u, lin->u, (size_t)m->n_input * sizeof *pt.u);
+        x = calloc((size_t)n + 1, sizeof *x);
+        work = calloc(2 * (size_t)n + 2 * (size_t)p + 8, sizeof *work);
+        A = calloc((size_t)n * (size_t)n + 1, sizeof *A);
+        B = calloc((size_t)n * (size_t)m_in + 1, sizeof *B);
+        C = calloc((size_t)p * (size_t)n + 1, sizeof *C);
+        D = calloc((size_t)p * (size_t)m_in + 1, sizeof *D);
+        if (!x || !work || !A || !B || !C || !D)
+            st = nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    }
+    if (st == NM_OK) {
+        memcpy(x, lin->x, (size_t)m->n_state * sizeof *x);
+        nm__delays_rest(pt.L, &pt.ev, x, x + m->n_state);
+        fd_target t = {&pt, x, lin->outputs, p, 1};
+        for (int j = 0; j < n; j++) {
+            double scale = j < m->n_state ? state_scale(m, j)
+                                          : nm__delays_state_scale(pt.L, j - m->n_state);
+            fd_column(&t, &x[j], step_for(x[j], scale), n, A, n, C, n, j, work);
+        }
+        for (int j = 0; j < m_in; j++) {
+            double *v = &pt.u[lin->inputs[j]];
+            fd_column(&t, v, step_for(*v, 1e-3), n, B, m_in, D, m_in, j, work);
+        }
+        free(lin->A);
+        free(lin->B);
+        free(lin->C);
+        free(lin->D);
+        lin->A = A, lin->B = B, lin->C = C, lin->D = D;
+        A = B = C = D = NULL;
+        lin->n = n;
+        lin->pade_order = sim->pade_order;
+    }
+    point_free(&pt);
+    free(x);
+    free(work);
+    free(A);
+    free(B);
+    free(C);
+    free(D);
+    return st;
+}
+
+/* ------------------------------------------------------------ eigenvalues */
+
+nm_status nm_eigen(const nm_linear *lin, double *re, double *im, double *vr)
+{
+    int n = lin->n;
+    if (n == 0)
+        return NM_OK;
+    double *a = malloc((size_t)n * (size_t)n * sizeof *a);
+    double *v = vr != NULL ? vr : malloc((size_t)n * (size_t)n * sizeof *v);
+    if (a == NULL || v == NULL) {
+        free(a);
+        if (vr == NULL)
+            free(v);
+        return NM_ERR_MEMORY;
+    }
+    memcpy(a, lin->A, (size_t)n * (size_t)n * sizeof *a);
+    lapack_int info = LAPACKE_dgeev(LAPACK_ROW_MAJOR, 'N', 'V', n, a, n, re, im, NULL, n, v, n);
+    free(a);
+    if (vr == NULL)
+        free(v);
+    return info == 0 ? NM_OK : NM_ERR_SOLVER;
+}
+
+/* ------------------------------------------------------ frequency response */
+
+int nm_linear_frozen(const nm_linear *lin, int i)
+{
+    int n = lin->n, m = lin->m, nd = lin->pade_order == 0 ? lin->nd : 0;
+    for (int j = 0; j < n; j++)
+        if (lin->A[(size_t)i * (size_t)n + (size_t)j] != 0.0)
+            return 0;
+    for (int j = 0; j < m; j++)
+        if (lin->B[(size_t)i * (size_t)m + (size_t)j] != 0.0)
+            return 0;
+    for (int k = 0; k < nd; k++)
+        if (lin->F[(size_t)i * (size_t)nd + (size_t)k] != 0.0)
+            return 0;
+    return 1;
+}
+
+/* d = (I - E Sd)^-1 E [S Su] over the columns of [x u]: the delayed values'
+ * linear response, as a (nd x (n + m)) complex matrix (NULL without delays). */
+static nm_status delayed_map(const nm_linear *lin, double w, double complex *dmap)
+{
+    int nd = lin->nd, n = lin->n_model, m = lin->m, cols = n + m;
+    double complex *M = malloc((size_t)nd * (size_t)nd * sizeof *M);
+    lapack_int *ipiv = malloc((size_t)nd * sizeof *ipiv);
+    if (M == NULL || ipiv == NULL) {
+        free(M);
+        free(ipiv);
+        return NM_ERR_MEMORY;
+    }
+    for (int i = 0; i < nd; i++) {
+        double complex e = cexp(-I * w * lin->T[i]);
+        for (int j = 0; j < nd; j++)
+            M[(size_t)i * (size_t)nd + (size_t)j] =
+                (i == j ? 1.0 : 0.0) - e * lin->Sd[(size_t)i * (size_t)nd + (size_t)j];
+        for (int j = 0; j < n; j++)
+            dmap[(size_t)i * (size_t)cols + (size_t)j] = e * lin->S[(size_t)i * (size_t)n + (size_t)j];
+        for (int j = 0; j < m; j++)
+            dmap[(size_t)i * (size_t)cols + (size_t)(n + j)] = e * lin->Su[(size_t)i * (size_t)m + (size_t)j];
+    }
+    lapack_int info = LAPACKE_zgesv(LAPACK_ROW_MAJOR, nd, cols, (lapack_complex_double *)M, nd, ipiv,
+                                    (lapack_complex_double *)dmap, cols);
+    free(M);
+    free(ipiv);
+    return info == 0 ? NM_OK : NM_ERR_SOLVER;
+}
+
+nm_status nm_frequency_response(const nm_linear *lin, int in, int out, double f_hz,
+                                double complex *h)
+{
+    int n = lin->n, m = lin->m, p = lin->p;
+    if (in < 0 || in >= m || out < 0 || out >= p)
+        return NM_ERR_USAGE;
+    double w = 2.0 * M_PI * f_hz;
+    int exact = lin->pade_order == 0 && lin->nd > 0;
+    int nd = exact ? lin->nd : 0, cols = n + m;
+    double complex *K = malloc((size_t)n * (size_t)n * sizeof *K);
+    double complex *rhs = malloc((size_t)n * sizeof *rhs);
+    double complex *dmap = nd > 0 ? malloc((size_t)nd * (size_t)cols * sizeof *dmap) : NULL;
+    lapack_int *ipiv = malloc((size_t)n * sizeof *ipiv);
+    nm_status st = (K && rhs && ipiv && (nd == 0 || dmap)) ? NM_OK : NM_ERR_MEMORY;
+    if (st == NM_OK && nd > 0)
+        st = delayed_map(lin, w, dmap);
+    if (st == NM_OK) {
+        /* (jw I - A - F dmap_x) x = (B + F dmap_u) u, u = e_in */
+        for (int i = 0; i < n; i++) {
+            for (int j = 0; j < n; j++) {
+                double complex a = lin->A[(size_t)i * (size_t)n + (size_t)j];
+                for (int k = 0; k < nd; k++)
+                    a += lin->F[(size_t)i * (size_t)nd + (size_t)k] * dmap[(size_t)k * (size_t)cols + (size_t)j];
+                K[(size_t)i * (size_t)n + (size_t)j] = (i == j ? I * w : 0.0) - a;
+            }
+            double complex b = lin->B[(size_t)i * (size_t)m + (size_t)in];
+            for (int k = 0; k < nd; k++)
+                b += lin->F[(size_t)i * (size_t)nd + (size_t)k] * dmap[(size_t)k * (size_t)cols + (size_t)(n + in)];
+            rhs[i] = b;
+        }
+        /* A frozen state (x' = 0 whatever x and u: a clamped load) keeps its
+         * value; at DC its row would leave K singular. */
+        for (int i = 0; w == 0.0 && i < n; i++)
+            if (nm_linear_frozen(lin, i)) {
+                for (int j = 0; j < n; j++)
+                    K[(size_t)i * (size_t)n + (size_t)j] = (i == j);
+                rhs[i] = 0.0;
+            }
+        if (n > 0 && LAPACKE_zgesv(LAPACK_ROW_MAJOR, n, 1, (lapack_complex_double *)K, n, ipiv,
+                                   (lapack_complex_double *)rhs, 1) != 0)
+            st = NM_ERR_SOLVER;
+    }
+    if (st == NM_OK) {
+        double complex y = lin->D[(size_t)out * (size_t)m + (size_t)in];
+        for (int k = 0; k < nd; k++)
+            y += lin->G[(size_t)out * (size_t)nd + (size_t)k] * dmap[(size_t)k * (size_t)cols + (size_t)(n + in)];
+        for (int j = 0; j < n; j++) {
+            double complex c = lin->C[(size_t)out * (size_t)n + (size_t)j];
+            for (int k = 0; k < nd; k++)
+                c += lin->G[(size_t)out * (size_t)nd + (size_t)k] * dmap[(size_t)k * (size_t)cols + (size_t)j];
+            y += c * rhs[j];
+        }
+        *h = y;
+    }
+    free(K);
+    free(rhs);
+    free(dmap);
+    free(ipiv);
+    return st;
+}
+
+/* ---------------------------------------------------------------- stiffness */
+
+nm_status nm_linear_dc(const nm_linear *lin, double *A, double *C)
+{
+    int n = lin->n, p = lin->p, nd = lin->pade_order == 0 ? lin->nd : 0;
+    memcpy(A, lin->A, (size_t)n * (size_t)n * sizeof *A);
+    memcpy(C, lin->C, (size_t)p * (size_t)n * sizeof *C);
+    if (nd == 0)
+        return NM_OK;
+    /* d = (I - Sd)^-1 S x at DC (e^0 = 1) */
+    double *M = malloc((size_t)nd * (size_t)nd * sizeof *M);
+    double *X = malloc((size_t)nd * (size_t)n * sizeof *X);
+    lapack_int *ipiv = malloc((size_t)nd * sizeof *ipiv);
+    nm_status st = (M && X && ipiv) ? NM_OK : NM_ERR_MEMORY;
+    if (st == NM_OK) {
+        for (int i = 0; i < nd; i++)
+            for (int j = 0; j < nd; j++)
+                M[(size_t)i * (size_t)nd + (size_t)j] = (i == j) - lin->Sd[(size_t)i * (size_t)nd + (size_t)j];
+        memcpy(X, lin->S, (size_t)nd * (size_t)n * sizeof *X);
+        if (LAPACKE_dgesv(LAPACK_ROW_MAJOR, nd, n, M, nd, ipiv, X, n) != 0)
+            st = NM_ERR_SOLVER;
+    }
+    for (int i = 0; st == NM_OK && i < n; i++)
+        for (int j = 0; j < n; j++)
+            for (int k = 0; k < nd; k++)
+                A[(size_t)i * (size_t)n + (size_t)j] += lin->F[(size_t)i * (size_t)nd + (size_t)k] * X[(size_t)k * (size_t)n + (size_t)j];
+    for (int i = 0; st == NM_OK && i < p; i++)
+        for (int j = 0; j < n; j++)
+            for (int k = 0; k < nd; k++)
+                C[(size_t)i * (size_t)n + (size_t)j] += lin->G[(size_t)i * (size_t)nd + (size_t)k] * X[(size_t)k * (size_t)n + (size_t)j];
+    free(M);
+    free(X);
+    free(ipiv);
+    return st;
+}
+
+nm_status nm_rest_with_fixed(nm_sim *sim, const unsigned char *fixed, double *x, double *residual)
+{
+    nm_point pt;
+    nm_status st = point_init(&pt, sim, NM_DELAY_EXACT, 0);
+    if (st == NM_OK) {
+        pt.fixed = fixed;
+        point_hold_inputs(&pt, x);
+        st = rest(&pt, x, residual);
+    }
+    point_free(&pt);
+    return st;
+}
+
+/* The signals `outputs` at rest with the inputs held at u (n_input values,
+ * NaN as bound) and, if fixed != NULL, the states marked there held at x. */
+static nm_status rest_outputs(nm_sim *sim, const double *u, const unsigned char *fixed, double *x,
+                              const int *outputs, int no, double *values)
+{
+    const nm_model *m = sim->model;
+    const double *keep = sim->hold_inputs;
+    sim->hold_inputs = u;
+    double residual;
+    nm_status st = fixed ? nm_rest_with_fixed(sim, fixed, x, &residual)
+                         : nm_equilibrium(sim, x, &residual);
+    sim->hold_inputs = keep;
+    if (st != NM_OK)
+        return st;
+    nm_point pt;
+    st = point_init(&pt, sim, NM_DELAY_EXACT, 0);
+    if (st == NM_OK) {
+        for (int i = 0; i < m->n_input; i++)
+            pt.u[i] = u[i];
+        point_hold_inputs(&pt, x);
+        m->signals_at(&pt.ev, 0.0, x, pt.y);
+        for (int k = 0; k < no; k++)
+            values[k] = pt.y[outputs[k]];
+    }
+    point_free(&pt);
+    return st;
+}
+
+nm_status nm_static_stiffness(nm_sim *sim, const nm_linear *lin, const int *positions, int np,
+                              const unsigned char *clamp, double delta, const int *outputs, int no,
+                              double *K)
+{
+    const nm_model *m = sim->model;
+    int n = m->n_state;
+    double *u = malloc(((size_t)m->n_input + 1) * sizeof *u);
+    double *x = malloc(((size_t)n + 1) * sizeof *x);
+    double *y0 = malloc(((size_t)no + 1) * sizeof *y0), *y1 = malloc(((size_t)no + 1) * sizeof *y1);
+    nm_status st = (u && x && y0 && y1) ? NM_OK : nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    for (int j = 0; st == NM_OK && j < np; j++) {
+        int is_input = positions[j] >= n;
+        memcpy(u, lin->u, (size_t)m->n_input * sizeof *u);
+        memcpy(x, lin->x, (size_t)n * sizeof *x);
+        st = rest_outputs(sim, u, is_input ? NULL : clamp, x, outputs, no, y0);
+        if (st != NM_OK)
+            break;
+        memcpy(x, lin->x, (size_t)n * sizeof *x);
+        if (is_input)
+            u[positions[j] - n] += delta;
+        else
+            x[positions[j]] += delta;
+        st = rest_outputs(sim, u, is_input ? NULL : clamp, x, outputs, no, y1);
+        for (int i = 0; st == NM_OK && i < no; i++)
+            K[(size_t)i * (size_t)np + (size_t)j] = (y1[i] - y0[i]) / delta;
+    }
+    free(u);
+    free(x);
+    free(y0);
+    free(y1);
+    return st;
+}

@@ -1,0 +1,572 @@
+/*
+ * The simulator's analysis sub-commands: equilibrium, linearise, eig,
+ * stiffness, bode. Each takes the common flags (--set, --experiment,
+ * --delays, ...) and its own; output goes to stdout, a failure is one line
+ * on stderr with exit status 1 (2 for a bad flag or name).
+ */
+#include <complex.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include <lapacke.h>
+
+#include "nm_internal.h"
+
+#ifndef M_PI
+#define M_PI 3.14159265358979323846
+#endif
+
+typedef struct an_args {
+    const char *inputs, *outputs, *format, *position, *torque, *freq, *delta;
+    const char *pos[2];          /* bode IN OUT */
+    int n_pos;
+    char **rest;                 /* the common flags, for nm__cli_configure */
+    int n_rest;
+} an_args;
+
+static int fail(int code, const char *fmt, const char *a, const char *b)
+{
+    fputs("error: ", stderr);
+    fprintf(stderr, fmt, a, b);
+    fputc('\n', stderr);
+    return code;
+}
+
+/* Split off the sub-command's own options; the rest are common flags. */
+static int split_args(int argc, char **argv, an_args *a)
+{
+    static const char *const own[] = {"--inputs", "--outputs", "--format", "--position",
+                                      "--torque", "--f", "--delta"};
+    a->rest[a->n_rest++] = argv[0];
+    for (int i = 1; i < argc; i++) {
+        const char *arg = argv[i], *eq = strchr(arg, '=');
+        size_t len = eq ? (size_t)(eq - arg) : strlen(arg);
+        int k = -1;
+        for (int j = 0; j < 7; j++)
+            if (strlen(own[j]) == len && strncmp(own[j], arg, len) == 0)
+                k = j;
+        if (k < 0 && arg[0] != '-') {
+            if (a->n_pos >= 2)
+                return fail(2, "unexpected argument '%s' (see --help)%s", arg, "");
+            a->pos[a->n_pos++] = arg;
+            continue;
+        }
+        if (k < 0) { /* a common flag: keep it and its value */
+            a->rest[a->n_rest++] = argv[i];
+            if (!eq && i + 1 < argc && argv[i + 1][0] != '-' && strcmp(arg, "--list") != 0
+                && strcmp(arg, "--help") != 0)
+                a->rest[a->n_rest++] = argv[++i];
+            continue;
+        }
+        const char *value = eq ? eq + 1 : (i + 1 < argc ? argv[++i] : NULL);
+        if (value == NULL)
+            return fail(2, "option '%s' needs a value%s", own[k], "");
+        const char **slot[] = {&a->inputs, &a->outputs, &a->format, &a->position, &a->torque,
+                               &a->freq, &a->delta};
+        *slot[k] = value;
+    }
+    return 0;
+}
+
+/* Comma-separated names -> indices (signals, or inputs with is_input). */
+static int names_to_indices(const nm_model *m, const char *list, int is_input, int **out, int *n)
+{
+    *n = 0;
+    *out = malloc((strlen(list) + 1) * sizeof **out);
+    if (*out == NULL)
+        return fail(1, "out of memory%s%s", "", "");
+    char *copy = malloc(strlen(list) + 1);
+    if (copy == NULL)
+        return fail(1, "out of memory%s%s", "", "");
+    strcpy(copy, list);
+    for (char *tok = strtok(copy, ","); tok != NULL; tok = strtok(NULL, ",")) {
+        int idx = nm__signal_index(m, tok);
+        if (is_input)
+            idx = (idx >= m->n_state && idx < m->n_state + m->n_input) ? idx - m->n_state : -1;
+        if (idx < 0) {
+            int rc = fail(2, "unknown %s '%s'", is_input ? "input" : "signal", tok);
+            free(copy);
+            return rc;
+        }
+        (*out)[(*n)++] = idx;
+    }
+    free(copy);
+    return 0;
+}
+
+static const char *state_name(const nm_model *m, int i, char *buf, size_t len)
+{
+    if (i < m->n_state)
+        return m->signals[i].name;
+    nm__format(buf, len, "pade.%d", i - m->n_state + 1);
+    return buf;
+}
+
+/* ------------------------------------------------------------ commands */
+
+static int cmd_equilibrium(nm_sim *sim)
+{
+    const nm_model *m = sim->model;
+    nm_linear *lin = NULL;
+    /* the equilibrium, and the declared outputs there (through a linear model
+     * of no inputs, which holds both) */
+    if (nm_linearise(sim, NULL, 0, m->outputs, m->n_output, &lin) != NM_OK)
+        return fail(1, "%s%s", nm_sim_error(sim), "");
+    printf("# equilibrium of %s%s%s, inputs held at their t = 0 values: residual %.3g 1/s\n",
+           m->name, sim->experiment >= 0 ? ", experiment " : "",
+           sim->experiment >= 0 ? m->experiments[sim->experiment].name : "", lin->residual);
+    printf("name,kind,value,unit\n");
+    for (int i = 0; i < m->n_state; i++)
+        printf("%s,state,%.17g,%s\n", m->signals[i].name, lin->x[i], m->signals[i].unit);
+    for (int i = 0; i < m->n_input; i++)
+        printf("%s,input,%.17g,%s\n", m->signals[m->n_state + i].name, lin->u[i],
+               m->signals[m->n_state + i].unit);
+    for (int k = 0; k < m->n_output; k++)
+        printf("%s,output,%.17g,%s\n", m->signals[m->outputs[k]].name, lin->y[k],
+               m->signals[m->outputs[k]].unit);
+    nm_linear_free(lin);
+    return 0;
+}
+
+static void print_matrix_json(const char *name, const double *a, int rows, int cols, int last)
+{
+    printf("  \"%s\": [", name);
+    for (int i = 0; i < rows; i++) {
+        printf("%s[", i ? ", " : "");
+        for (int j = 0; j < cols; j++)
+            printf("%s%.17g", j ? ", " : "", a[(size_t)i * (size_t)cols + (size_t)j]);
+        printf("]");
+    }
+    printf("]%s\n", last ? "" : ",");
+}
+
+static void print_names_json(const char *key, const nm_model *m, const int *idx, int n, int kind)
+{
+    char buf[32];
+    printf("  \"%s\": [", key);
+    for (int i = 0; i < n; i++) {
+        const char *name = kind == 0 ? state_name(m, i, buf, sizeof buf)
+                           : kind == 1 ? m->signals[m->n_state + idx[i]].name
+                                       : m->signals[idx[i]].name;
+        printf("%s\"%s\"", i ? ", " : "", name);
+    }
+    printf("],\n");
+}
+
+static void print_matrix_csv(const char *title, const nm_model *m, const double *a, int rows,
+                             int cols, const int *rnames, int rkind, const int *cnames, int ckind)
+{
+    char buf[32];
+    printf("# %s\n%s", title, title);
+    for (int j = 0; j < cols; j++)
+        printf(",%s", ckind == 0 ? state_name(m, j, buf, sizeof buf)
+                       : m->signals[ckind == 1 ? m->n_state + cnames[j] : cnames[j]].name);
+    printf("\n");
+    for (int i = 0; i < rows; i++) {
+        printf("%s", rkind == 0 ? state_name(m, i, buf, sizeof buf)
+                     : m->signals[rnames[i]].name);
+        for (int j = 0; j < cols; j++)
+            printf(",%.17g", a[(size_t)i * (size_t)cols + (size_t)j]);
+        printf("\n");
+    }
+}
+
+/* The linear model for the sub-command's --inputs/--outputs (defaults: all
+ * inputs, the declared outputs). */
+static int linear_model(nm_sim *sim, const an_args *a, nm_linear **lin)
+{
+    const nm_model *m = sim->model;
+    int *in = NULL, *out = NULL, ni = 0, no = 0, rc = 0;
+    if (a->inputs)
+        rc = names_to_indices(m, a->inputs, 1, &in, &ni);
+    else {
+        in = malloc(((size_t)m->n_input + 1) * sizeof *in);
+        for (int i = 0; in && i < m->n_input; i++)
+            in[ni++] = i;
+    }
+    if (rc == 0 && a->outputs)
+        rc = names_to_indices(m, a->outputs, 0, &out, &no);
+    else if (rc == 0) {
+        out = malloc(((size_t)m->n_output + 1) * sizeof *out);
+        for (int i = 0; out && i < m->n_output; i++)
+            out[no++] = m->outputs[i];
+    }
+    if (rc == 0 && (in == NULL || out == NULL))
+        rc = fail(1, "out of memory%s%s", "", "");
+    if (rc == 0 && nm_linearise(sim, in, ni, out, no, lin) != NM_OK)
+        rc = fail(1, "%s%s", nm_sim_error(sim), "");
+    free(in);
+    free(out);
+    return rc;
+}
+
+static int cmd_linearise(nm_sim *sim, const an_args *a)
+{
+    const nm_model *m = sim->model;
+    nm_linear *lin = NULL;
+    int rc = linear_model(sim, a, &lin);
+    if (rc)
+        return rc;
+    int csv = a->format != NULL && strcmp(a->format, "csv") == 0;
+    if (a->format != NULL && !csv && strcmp(a->format, "json") != 0) {
+        nm_linear_free(lin);
+        return fail(2, "--format: expected json or csv, got '%s'%s", a->format, "");
+    }
+    int exact = lin->nd > 0 && lin->pade_order == 0;
+    if (csv) {
+        printf("# linearisation of %s at its equilibrium (residual %.3g 1/s)%s\n", m->name,
+               lin->residual, exact ? "; delays kept apart (F, G, S, Su, Sd, T in the JSON form)" : "");
+        print_matrix_csv("A", m, lin->A, lin->n, lin->n, NULL, 0, NULL, 0);
+        print_matrix_csv("B", m, lin->B, lin->n, lin->m, NULL, 0, lin->inputs, 1);
+        print_matrix_csv("C", m, lin->C, lin->p, lin->n, lin->outputs, 2, NULL, 0);
+        print_matrix_csv("D", m, lin->D, lin->p, lin->m, lin->outputs, 2, lin->inputs, 1);
+    } else {
+        printf("{\n  \"model\": \"%s\",\n  \"residual\": %.6g,\n  \"pade_order\": %d,\n", m->name,
+               lin->residual, lin->pade_order);
+        print_names_json("states", m, NULL, lin->n, 0);
+        print_names_json("inputs", m, lin->inputs, lin->m, 1);
+        print_names_json("outputs", m, lin->outputs, lin->p, 2);
+        print_matrix_json("x", lin->x, 1, lin->n_model, 0);
+        print_matrix_json("A", lin->A, lin->n, lin->n, 0);
+        print_matrix_json("B", lin->B, lin->n, lin->m, 0);
+        print_matrix_json("C", lin->C, lin->p, lin->n, 0);
+        if (exact) {
+            print_matrix_json("D", lin->D, lin->p, lin->m, 0);
+            printf("  \"delays\": [");
+            for (int i = 0; i < lin->nd; i++)
+                printf("%s\"%s\"", i ? ", " : "", m->delays[i].text);
+            printf("],\n");
+            print_matrix_json("T", lin->T, 1, lin->nd, 0);
+            print_matrix_json("F", lin->F, lin->n, lin->nd, 0);
+            print_matrix_json("G", lin->G, lin->p, lin->nd, 0);
+            print_matrix_json("S", lin->S, lin->nd, lin->n_model, 0);
+            print_matrix_json("Su", lin->Su, lin->nd, lin->m, 0);
+            print_matrix_json("Sd", lin->Sd, lin->nd, lin->nd, 1);
+        } else {
+            print_matrix_json("D", lin->D, lin->p, lin->m, 1);
+        }
+        printf("}\n");
+    }
+    nm_linear_free(lin);
+    return 0;
+}
+
+typedef struct eig_entry {
+    double re, im;
+    int k;
+} eig_entry;
+
+static int by_real_part(const void *a, const void *b)
+{
+    const eig_entry *x = a, *y = b;
+    if (x->re != y->re)
+        return x->re < y->re ? 1 : -1;
+    return (x->im < y->im) - (x->im > y->im);
+}
+
+static int cmd_eig(nm_sim *sim, const an_args *a)
+{
+    const nm_model *m = sim->model;
+    if (m->n_delay > 0 && sim->delay_mode != NM_DELAY_PADE)
+        return fail(2, "eig: the model has delays; its eigenvalues need them in Padé form: "
+                    "add --delays pade:N (e.g. pade:5)%s%s", "", "");
+    nm_linear *lin = NULL;
+    an_args none = *a;
+    none.inputs = none.outputs = NULL;
+    int rc = linear_model(sim, &none, &lin);
+    if (rc)
+        return rc;
+    int n = lin->n;
+    double *re = malloc(((size_t)n + 1) * sizeof *re), *im = malloc(((size_t)n + 1) * sizeof *im);
+    double *vr = malloc(((size_t)n * (size_t)n + 1) * sizeof *vr);
+    eig_entry *e = malloc(((size_t)n + 1) * sizeof *e);
+    if (!re || !im || !vr || !e || nm_eigen(lin, re, im, vr) != NM_OK) {
+        rc = fail(1, "eig: LAPACKE_dgeev failed%s%s", "", "");
+    } else {
+        for (int k = 0; k < n; k++)
+            e[k] = (eig_entry){re[k], im[k], k};
+        qsort(e, (size_t)n, sizeof *e, by_real_part);
+        printf("# eigenvalues of %s at its equilibrium%s: MRE %.15g 1/s\n", m->name,
+               lin->pade_order ? " (delays in Padé form)" : "", n ? e[0].re : NAN);
+        int frozen = 0;
+        for (int i = 0; i < n; i++)
+            frozen += nm_linear_frozen(lin, i);
+        if (frozen > 0) {
+            char fb[32];
+            printf("# %d frozen state%s (x' = 0 whatever the state, eigenvalue 0):", frozen,
+                   frozen > 1 ? "s" : "");
+            for (int i = 0; i < n; i++)
+                if (nm_linear_frozen(lin, i))
+                    printf(" %s", state_name(m, i, fb, sizeof fb));
+            printf("\n");
+        }
+        printf("re,im,frequency_hz,damping_ratio\n");
+        for (int k = 0; k < n; k++) {
+            double mag = hypot(e[k].re, e[k].im);
+            printf("%.12g,%.12g,%.8g,%.8g\n", e[k].re, e[k].im, fabs(e[k].im) / (2 * M_PI),
+                   mag > 0 ? -e[k].re / mag : 1.0);
+        }
+        /* the states that dominate the rightmost modes (amplitudes over state scales) */
+        char buf[32];
+        for (int r = 0, shown = 0; r < n && shown < 3; r++) {
+            if (r > 0 && e[r].re == e[r - 1].re && e[r].im == -e[r - 1].im)
+                continue; /* the conjugate of a pair shown */
+            int k = e[r].k, pair = e[r].im != 0.0;
+            int col = pair && e[r].im < 0 ? k - 1 : k; /* LAPACK: re part in k, im in k + 1 */
+            double best[3] = {-1, -1, -1};
+            int who[3] = {-1, -1, -1};
+            for (int i = 0; i < n; i++) {
+                double vre = vr[(size_t)i * (size_t)n + (size_t)col];
+                double vim = pair ? vr[(size_t)i * (size_t)n + (size_t)col + 1] : 0.0;
+                double sc = i < m->n_state && m->state_scale ? m->state_scale[i] : 1.0;
+                double amp = hypot(vre, vim) / (sc > 0 ? sc : 1.0);
+                for (int j = 0; j < 3; j++)
+                    if (amp > best[j]) {
+                        for (int q = 2; q > j; q--)
+                            best[q] = best[q - 1], who[q] = who[q - 1];
+                        best[j] = amp;
+                        who[j] = i;
+                        break;
+                    }
+            }
+            printf("# mode %.6g%+.6gi is mostly:", e[r].re, fabs(e[r].im));
+            for (int j = 0; j < 3 && who[j] >= 0; j++)
+                printf(" %s%s", state_name(m, who[j], buf, sizeof buf), j < 2 && who[j + 1] >= 0 ? "," : "");
+            printf("\n");
+            shown++;
+        }
+    }
+    free(re);
+    free(im);
+    free(vr);
+    free(e);
+    nm_linear_free(lin);
+    return rc;
+}
+
+static int parse_range(const char *text, double *lo, double *hi, int *n)
+{
+    char *end;
+    *lo = strtod(text, &end);
+    if (*end != ':')
+        return -1;
+    *hi = strtod(end + 1, &end);
+    if (*end != ':')
+        return -1;
+    long k = strtol(end + 1, &end, 10);
+    if (*end != '\0' || k < 2 || k > 100000 || !(*lo > 0) || !(*hi > *lo))
+        return -1;
+    *n = (int)k;
+    return 0;
+}
+
+static int cmd_bode(nm_sim *sim, an_args *a)
+{
+    const nm_model *m = sim->model;
+    if (a->n_pos != 2)
+        return fail(2, "bode needs an input and an output: bode IN OUT%s%s", "", "");
+    double lo = 0.1, hi = 100.0;
+    int nf = 200;
+    if (a->freq != NULL && parse_range(a->freq, &lo, &hi, &nf) != 0)
+        return fail(2, "--f: expected LO:HI:N in Hz (0 < LO < HI, N >= 2), got '%s'%s", a->freq, "");
+    an_args sel = *a;
+    sel.inputs = a->pos[0];
+    sel.outputs = a->pos[1];
+    nm_linear *lin = NULL;
+    int rc = linear_model(sim, &sel, &lin);
+    if (rc)
+        return rc;
+    printf("# frequency response of %s from %s to %s at its equilibrium, %s\n", m->name,
+           a->pos[0], a->pos[1], lin->nd == 0 ? "no delays"
+           : lin->pade_order ? "delays in Padé form" : "delays exact as exp(-j w T)");
+    printf("# units: Hz, %s per %s, dB, deg\n", m->signals[lin->outputs[0]].unit,
+           m->signals[m->n_state + lin->inputs[0]].unit);
+    printf("f_hz,magnitude,magnitude_db,phase_deg\n");
+    double phase_prev = 0.0;
+    for (int k = 0; k < nf && rc == 0; k++) {
+        double f = lo * pow(hi / lo, (double)k / (nf - 1));
+        double complex h;
+        if (nm_frequency_response(lin, 0, 0, f, &h) != NM_OK) {
+            rc = fail(1, "bode: the linear system is singular at %s Hz%s", "this frequency", "");
+            break;
+        }
+        double ph = carg(h) * 180.0 / M_PI;
+        if (k > 0) /* unwrap */
+            ph += 360.0 * round((phase_prev - ph) / 360.0);
+        phase_prev = ph;
+        printf("%.10g,%.12g,%.10g,%.10g\n", f, cabs(h), 20.0 * log10(cabs(h)), ph);
+    }
+    nm_linear_free(lin);
+    return rc;
+}
+
+static int cmd_stiffness(nm_sim *sim, const an_args *a)
+{
+    const nm_model *m = sim->model;
+    if (a->position == NULL || a->torque == NULL)
+        return fail(2, "stiffness needs --position NAMES (states or inputs) and --torque NAMES%s%s",
+                    "", "");
+    int *pos = NULL, *tq = NULL, np = 0, nt = 0;
+    int rc = names_to_indices(m, a->position, 0, &pos, &np);
+    if (rc == 0)
+        rc = names_to_indices(m, a->torque, 0, &tq, &nt);
+    int inputs = np > 0 && pos[0] >= m->n_state && pos[0] < m->n_state + m->n_input;
+    for (int i = 0; rc == 0 && i < np; i++) {
+        int is_in = pos[i] >= m->n_state && pos[i] < m->n_state + m->n_input;
+        if (pos[i] >= m->n_state + m->n_input || is_in != inputs)
+            rc = fail(2, "stiffness: positions are all states or all inputs; '%s' is neither%s",
+                      m->signals[pos[i]].name, "");
+    }
+    double delta = 1e-4;
+    if (rc == 0 && a->delta != NULL) {
+        double dim[NM_NDIM];
+        char err[256];
+        if (nm_parse_quantity(m, a->delta, &delta, dim, err, sizeof err) != NM_OK || !(delta != 0))
+            rc = fail(2, "--delta: %s%s", delta == 0 ? "must not be 0" : err, "");
+    }
+    nm_linear *lin = NULL;
+    double *K = NULL, *Kn = NULL;
+    unsigned char *clamp = NULL;
+    if (rc == 0) {
+        int *in = malloc(((size_t)np + 1) * sizeof *in);
+        for (int i = 0; in && i < np; i++)
+            in[i] = inputs ? pos[i] - m->n_state : 0;
+        if (in == NULL || nm_linearise(sim, in, inputs ? np : 0, tq, nt, &lin) != NM_OK)
+            rc = fail(1, "%s%s", in ? nm_sim_error(sim) : "out of memory", "");
+        free(in);
+        K = calloc((size_t)nt * (size_t)np + 1, sizeof *K);
+        Kn = calloc((size_t)nt * (size_t)np + 1, sizeof *Kn);
+        if (rc == 0 && (K == NULL || Kn == NULL))
+            rc = fail(1, "out of memory%s%s", "", "");
+    }
+    if (rc == 0 && inputs) {
+        /* an imposed input: the DC gain, delays at e^0 */
+        for (int i = 0; rc == 0 && i < nt; i++)
+            for (int j = 0; j < np; j++) {
+                double complex h;
+                if (nm_frequency_response(lin, j, i, 0.0, &h) != NM_OK)
+                    rc = fail(1, "stiffness: the linear model is singular at DC (no static "
+                              "response)%s%s", "", "");
+                K[(size_t)i * (size_t)np + (size_t)j] = creal(h);
+            }
+    } else if (rc == 0) {
+        /* seed 001, Appendix: K = C_tq,phi - C_tq,mu A_mu,mu^-1 A_mu,phi with the
+         * positions phi clamped, their velocities at 0 (found from A: phi' = omega) */
+        int n = lin->n_model;
+        double *A = malloc((size_t)n * (size_t)n * sizeof *A), *C = malloc((size_t)nt * (size_t)n * sizeof *C);
+        unsigned char *clamped = calloc((size_t)n, 1);
+        clamp = calloc((size_t)n + 1, 1);
+        if (clamp == NULL)
+            rc = fail(1, "out of memory%s%s", "", "");
+        if (!A || !C || !clamped || nm_linear_dc(lin, A, C) != NM_OK)
+            rc = fail(1, "out of memory%s%s", "", "");
+        for (int k = 0; rc == 0 && k < n; k++) /* frozen states stay where they are */
+            clamped[k] = (unsigned char)nm_linear_frozen(lin, k);
+        for (int j = 0; rc == 0 && j < np; j++) {
+            int p = pos[j], w = -1, nz = 0;
+            clamped[p] = 1;
+            for (int k = 0; k < n; k++)
+                if (fabs(A[(size_t)p * (size_t)n + (size_t)k]) > 1e-9) {
+                    nz++;
+                    w = k;
+                }
+            if (nz == 1 && fabs(A[(size_t)p * (size_t)n + (size_t)w] - 1.0) < 1e-6)
+                clamped[w] = clamp[w] = 1; /* its velocity */
+            clamp[p] = 1;
+        }
+        int nmu = 0;
+        int *mu = malloc(((size_t)n + 1) * sizeof *mu);
+        for (int k = 0; rc == 0 && mu && k < n; k++)
+            if (!clamped[k])
+                mu[nmu++] = k;
+        double *Amm = malloc(((size_t)nmu * (size_t)nmu + 1) * sizeof *Amm);
+        double *Amp = malloc(((size_t)nmu * (size_t)np + 1) * sizeof *Amp);
+        lapack_int *ipiv = malloc(((size_t)nmu + 1) * sizeof *ipiv);
+        if (rc == 0 && (!mu || !Amm || !Amp || !ipiv))
+            rc = fail(1, "out of memory%s%s", "", "");
+        for (int i = 0; rc == 0 && i < nmu; i++) {
+            for (int j = 0; j < nmu; j++)
+                Amm[(size_t)i * (size_t)nmu + (size_t)j] = A[(size_t)mu[i] * (size_t)n + (size_t)mu[j]];
+            for (int j = 0; j < np; j++)
+                Amp[(size_t)i * (size_t)np + (size_t)j] = A[(size_t)mu[i] * (size_t)n + (size_t)pos[j]];
+        }
+        if (rc == 0 && nmu > 0 && LAPACKE_dgesv(LAPACK_ROW_MAJOR, nmu, np, Amm, nmu, ipiv, Amp, np) != 0)
+            rc = fail(1, "stiffness: A_mu,mu is singular: with the positions clamped the other "
+                      "states have no unique rest (is every state that is not a position or its "
+                      "velocity settled by the model?)%s%s", "", "");
+        for (int i = 0; rc == 0 && i < nt; i++)
+            for (int j = 0; j < np; j++) {
+                double k = C[(size_t)i * (size_t)n + (size_t)pos[j]];
+                for (int q = 0; q < nmu; q++)
+                    k -= C[(size_t)i * (size_t)n + (size_t)mu[q]] * Amp[(size_t)q * (size_t)np + (size_t)j];
+                K[(size_t)i * (size_t)np + (size_t)j] = k;
+            }
+        free(A);
+        free(C);
+        free(clamped);
+        free(mu);
+        free(Amm);
+        free(Amp);
+        free(ipiv);
+    }
+    if (rc == 0 && nm_static_stiffness(sim, lin, pos, np, clamp, delta, tq, nt, Kn) != NM_OK)
+        rc = fail(1, "stiffness: clamping and settling the model failed: %s%s", nm_sim_error(sim), "");
+    if (rc == 0) {
+        printf("# low-frequency stiffness of %s at its equilibrium: d(torque)/d(position)%s;\n"
+               "# 'linear' from the linear model, 'settled' by moving each position by %g (SI)\n"
+               "# and settling the nonlinear model\n", m->name,
+               inputs ? " (the positions are imposed inputs)" : "", delta);
+        printf("torque,method");
+        for (int j = 0; j < np; j++)
+            printf(",%s", m->signals[pos[j]].name);
+        printf("\n");
+        for (int i = 0; i < nt; i++)
+            for (int v = 0; v < 2; v++) {
+                const double *k = v == 0 ? K : Kn;
+                printf("%s,%s", m->signals[tq[i]].name, v == 0 ? "linear" : "settled");
+                for (int j = 0; j < np; j++)
+                    printf(",%.10g", k[(size_t)i * (size_t)np + (size_t)j]);
+                printf("\n");
+            }
+    }
+    free(Kn);
+    free(clamp);
+    nm_linear_free(lin);
+    free(K);
+    free(pos);
+    free(tq);
+    return rc;
+}
+
+int nm__analysis_main(nm_sim *sim, int argc, char **argv)
+{
+    an_args a;
+    memset(&a, 0, sizeof a);
+    a.rest = malloc(((size_t)argc + 1) * sizeof *a.rest);
+    if (a.rest == NULL)
+        return fail(1, "out of memory%s%s", "", "");
+    int rc = split_args(argc, argv, &a);
+    if (rc == 0)
+        rc = nm__cli_configure(sim, a.n_rest, a.rest);
+    const char *cmd = argv[0];
+    if (rc == 0 && a.n_pos > 0 && strcmp(cmd, "bode") != 0)
+        rc = fail(2, "%s takes no argument '%s'", cmd, a.pos[0]);
+    if (rc == 0) {
+        if (strcmp(cmd, "equilibrium") == 0)
+            rc = cmd_equilibrium(sim);
+        else if (strcmp(cmd, "linearise") == 0 || strcmp(cmd, "linearize") == 0)
+            rc = cmd_linearise(sim, &a);
+        else if (strcmp(cmd, "eig") == 0)
+            rc = cmd_eig(sim, &a);
+        else if (strcmp(cmd, "bode") == 0)
+            rc = cmd_bode(sim, &a);
+        else if (strcmp(cmd, "stiffness") == 0)
+            rc = cmd_stiffness(sim, &a);
+        else
+            rc = fail(2, "unknown sub-command '%s' (equilibrium, linearise, eig, stiffness, bode; "
+                      "see --help)%s", cmd, "");
+    }
+    free(a.rest);
+    return rc;
+}

@@ -1,0 +1,624 @@
+/*
+ * The LCM sink in-process: memq:// (subscribe first, then publish; drain with
+ * lcm_handle_timeout(lc, 0)), the event log it writes, live inputs through
+ * control messages with the trajectories they predict, rejected controls,
+ * decimation, and real-time pacing.
+ */
+#define _POSIX_C_SOURCE 200809L
+#include <stdio.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <lcm/eventlog.h>
+#include <lcm/lcm.h>
+
+#include "nm_control_t.h"
+#include "nm_event_t.h"
+#include "nm_frame_t.h"
+#include "nm_schema_t.h"
+#include "test_util.h"
+
+/* --------------------------------------------------------- the test model */
+
+/* x' = k (u - x), x(0) = 0; u an input bound to 1 (live-overridable), k a
+ * param in [0, 10], k2 = 2 k derived, T a delay-free param. Recorded: x, u. */
+static const nm_param_info lag_params[] = {
+    {"k", "1/s", {0, 0, -1, 0, 0, 0, 0}, 0.0, 10.0, "rate", "lag.nm:2"},
+    {"k2", "1/s", {0, 0, -1, 0, 0, 0, 0}, -HUGE_VAL, HUGE_VAL, "2 k", "lag.nm:3"},
+};
+static const nm_signal_info lag_signals[] = {
+    {"x", "1", NM_SIGNAL_STATE, "lag.nm:5"},
+    {"u", "1", NM_SIGNAL_INPUT, "lag.nm:4"},
+    {"k2x", "1/s", NM_SIGNAL_LET, "lag.nm:6"},
+};
+static const int lag_outputs[] = {0, 1, 2};
+
+static void lag_defaults(double *p, const unsigned char *given)
+{
+    if (!given[0])
+        p[0] = 2.0;
+    if (!given[1])
+        p[1] = 2.0 * p[0];
+}
+
+static double lag_u(const nm_eval *ev)
+{
+    if (ev->input_override != NULL && !isnan(ev->input_override[0]))
+        return ev->input_override[0];
+    return 1.0;
+}
+
+static void lag_initial(const nm_eval *ev, double *x0)
+{
+    (void)ev;
+    x0[0] = 0.0;
+}
+
+static int lag_rhs(const nm_eval *ev, double t, const double *x, double *dx)
+{
+    (void)t;
+    dx[0] = ev->p[0] * (lag_u(ev) - x[0]);
+    return 0;
+}
+
+static void lag_signals_at(const nm_eval *ev, double t, const double *x, double *y)
+{
+    (void)t;
+    y[0] = x[0];
+    y[1] = lag_u(ev);
+    y[2] = ev->p[1] * x[0];
+}
+
+static double lag_break(const nm_eval *ev, double t)
+{
+    (void)ev;
+    (void)t;
+    return HUGE_VAL;
+}
+
+static const nm_model lag_model = {
+    .name = "lag", .title = "First-order lag", .source = "lag.nm",
+    .n_state = 1, .n_param = 2, .n_input = 1, .n_signal = 3, .n_output = 3, .n_experiment = 0,
+    .params = lag_params, .signals = lag_signals, .outputs = lag_outputs,
+    .param_defaults = lag_defaults, .initial = lag_initial, .rhs = lag_rhs,
+    .signals_at = lag_signals_at, .next_break = lag_break,
+};
+
+/* --------------------------------------------------------- a subscriber */
+
+typedef struct control_at {
+    double t;          /* publish when the frame at >= t arrives */
+    int action;
+    const char *name;
+    double value, ramp;
+    int sent;
+} control_at;
+
+typedef struct listener {
+    lcm_t *lc;
+    int n_frame, cap;
+    nm_frame_t *frames;        /* copies (values kept) */
+    int n_schema;
+    nm_schema_t *schema;       /* the last one */
+    int n_event;
+    nm_event_t events[64];
+    control_at *controls;
+    int n_control;
+    const void *raw;           /* bytes to publish on the control channel at the first frame */
+    int raw_len;
+    nm_frame_t_subscription_t *sub_frame;
+    nm_schema_t_subscription_t *sub_schema;
+    nm_event_t_subscription_t *sub_event;
+} listener;
+
+static void on_frame(const lcm_recv_buf_t *rbuf, const char *ch, const nm_frame_t *msg, void *user)
+{
+    listener *L = user;
+    (void)rbuf;
+    (void)ch;
+    if (L->n_frame == L->cap) {
+        L->cap = L->cap ? 2 * L->cap : 256;
+        L->frames = realloc(L->frames, (size_t)L->cap * sizeof *L->frames);
+        assert_non_null(L->frames);
+    }
+    nm_frame_t *f = &L->frames[L->n_frame++];
+    *f = *msg;
+    f->values = malloc((size_t)(msg->n > 0 ? msg->n : 1) * sizeof *f->values);
+    memcpy(f->values, msg->values, (size_t)msg->n * sizeof *f->values);
+    for (int k = 0; k < L->n_control; k++) {
+        control_at *c = &L->controls[k];
+        if (!c->sent && msg->t >= c->t - 1e-12) {
+            nm_control_t m = {0, k + 1, (int8_t)c->action, (char *)c->name, c->value, c->ramp};
+            nm_control_t_publish(L->lc, "nm.lag.control", &m);
+            c->sent = 1;
+        }
+    }
+    if (L->raw != NULL) {
+        lcm_publish(L->lc, "nm.lag.control", L->raw, (unsigned)L->raw_len);
+        L->raw = NULL;
+    }
+}
+
+static void on_schema(const lcm_recv_buf_t *rbuf, const char *ch, const nm_schema_t *msg, void *user)
+{
+    listener *L = user;
+    (void)rbuf;
+    (void)ch;
+    if (L->schema != NULL)
+        nm_schema_t_destroy(L->schema);
+    L->schema = nm_schema_t_copy(msg);
+    L->n_schema++;
+}
+
+static void on_event(const lcm_recv_buf_t *rbuf, const char *ch, const nm_event_t *msg, void *user)
+{
+    listener *L = user;
+    (void)rbuf;
+    (void)ch;
+    if (L->n_event < 64) {
+        nm_event_t *e = &L->events[L->n_event++];
+        *e = *msg;
+        e->name = strdup(msg->name);
+        e->text = strdup(msg->text);
+    }
+}
+
+static void listen(listener *L, lcm_t *lc)
+{
+    memset(L, 0, sizeof *L);
+    L->lc = lc;
+    /* Unlimited queues: the default capacity (30) drops frames. */
+    L->sub_frame = nm_frame_t_subscribe(lc, "nm.lag", on_frame, L);
+    L->sub_schema = nm_schema_t_subscribe(lc, "nm.lag.schema", on_schema, L);
+    L->sub_event = nm_event_t_subscribe(lc, "nm.lag.event", on_event, L);
+    nm_frame_t_subscription_set_queue_capacity(L->sub_frame, 0);
+    nm_schema_t_subscription_set_queue_capacity(L->sub_schema, 0);
+    nm_event_t_subscription_set_queue_capacity(L->sub_event, 0);
+}
+
+static void listener_free(listener *L)
+{
+    nm_frame_t_unsubscribe(L->lc, L->sub_frame);
+    nm_schema_t_unsubscribe(L->lc, L->sub_schema);
+    nm_event_t_unsubscribe(L->lc, L->sub_event);
+    for (int k = 0; k < L->n_frame; k++)
+        free(L->frames[k].values);
+    free(L->frames);
+    for (int k = 0; k < L->n_event; k++) {
+        free(L->events[k].name);
+        free(L->events[k].text);
+    }
+    if (L->schema)
+        nm_schema_t_destroy(L->schema);
+}
+
+static void drain(lcm_t *lc)
+{
+    while (lcm_handle_timeout(lc, 0) > 0)
+        ;
+}
+
+/* One run of lag_model to t_end every dt, streamed on lc; rows also in mem. */
+typedef struct run_result {
+    nm_status st;
+    nm_lcm_sink_stats stats;
+    char notices[4096];
+} run_result;
+
+static run_result run_lag(lcm_t *lc, nm_lcm_sink_options *opt, mem_sink *mem, double t_end,
+                          double dt, nm_sim **sim_out)
+{
+    run_result res;
+    memset(&res, 0, sizeof res);
+    nm_sim *sim = nm_sim_create(&lag_model);
+    assert_non_null(sim);
+    nm_sim_set_t_end(sim, t_end);
+    nm_sim_set_sample(sim, dt);
+    nm_sink also = mem_sink_of(mem);
+    FILE *notices = tmpfile();
+    assert_non_null(notices);
+    opt->lcm = lc;
+    opt->sample = dt;
+    opt->t_end = t_end;
+    opt->sim = sim;
+    opt->also = &also;
+    opt->notices = notices;
+    nm_lcm_sink *ls = NULL;
+    char err[512];
+    assert_int_equal(nm_lcm_sink_create(&lag_model, opt, &ls, err, sizeof err), NM_OK);
+    nm_sink rows = nm_lcm_sink_rows(ls);
+    nm_live live = nm_lcm_sink_live(ls);
+    res.st = nm_sim_run_live(sim, &rows, &live);
+    res.stats = nm_lcm_sink_get_stats(ls);
+    nm_lcm_sink_destroy(ls);
+    drain(lc);
+    rewind(notices);
+    size_t n = fread(res.notices, 1, sizeof res.notices - 1, notices);
+    res.notices[n] = '\0';
+    fclose(notices);
+    if (sim_out)
+        *sim_out = sim;
+    else
+        nm_sim_destroy(sim);
+    return res;
+}
+
+/* ------------------------------------------------------------------ tests */
+
+/* Every row is a frame, in order, with no gaps, equal to the CSV rows; the
+ * schema names and labels them without the model. */
+static void memq_frames_equal_rows(void **state)
+{
+    (void)state;
+    lcm_t *lc = lcm_create("memq://");
+    assert_non_null(lc);
+    listener L;
+    listen(&L, lc);
+    mem_sink mem;
+    nm_lcm_sink_options opt;
+    memset(&opt, 0, sizeof opt);
+    run_result r = run_lag(lc, &opt, &mem, 1.0, 1e-3, NULL);
+    assert_int_equal(r.st, NM_OK);
+    assert_int_equal(mem.n_row, 1001);
+    assert_int_equal(L.n_frame, 1001);
+    assert_int_equal(r.stats.frames, 1001);
+    for (int k = 0; k < L.n_frame; k++) {
+        assert_int_equal(L.frames[k].seq, k);
+        assert_int_equal(L.frames[k].n, 3);
+        assert_true(L.frames[k].t == mem_at(&mem, k, 0));
+        for (int j = 0; j < 3; j++)
+            assert_true(L.frames[k].values[j] == mem_at(&mem, k, j + 1));
+    }
+    assert_near(L.frames[1000].values[0], 1.0 - exp(-2.0), 1e-5);
+    assert_true(L.n_schema >= 2); /* at start and after 1 s of simulation */
+    nm_schema_t *s = L.schema;
+    assert_string_equal(s->model, "lag");
+    assert_int_equal(s->n, 3);
+    assert_string_equal(s->names[0], "x");
+    assert_string_equal(s->names[1], "u");
+    assert_string_equal(s->kinds[1], "input");
+    assert_string_equal(s->units[2], "1/s");
+    assert_true(s->schema_id == L.frames[0].schema_id);
+    assert_near(s->rate, 1000.0, 1e-9);
+    assert_string_equal(s->control_channel, "nm.lag.control");
+    assert_int_equal(s->n_control, 3);
+    assert_string_equal(s->control_names[0], "u");
+    assert_string_equal(s->control_kinds[0], "input");
+    assert_string_equal(s->control_names[1], "k");
+    assert_near(s->control_hi[1], 10.0, 0.0);
+    assert_near(s->control_value[1], 2.0, 0.0);
+    assert_true(isnan(s->control_value[0]));
+    assert_true(L.n_event >= 2);
+    assert_int_equal(L.events[0].kind, NM_EVENT_T_START);
+    assert_int_equal(L.events[L.n_event - 1].kind, NM_EVENT_T_END);
+    listener_free(&L);
+    mem_free(&mem);
+    lcm_destroy(lc);
+}
+
+/* u = 3 sent when the frame at 0.5 s arrives: applied at the next sample,
+ * 0.501 s (shown in that row), x follows 3 + (x1 - 3) e^(-k (t - t1)). */
+static void live_input_changes_the_trajectory(void **state)
+{
+    (void)state;
+    lcm_t *lc = lcm_create("memq://");
+    listener L;
+    listen(&L, lc);
+    control_at c[] = {{0.5, NM_CONTROL_T_SET, "u", 3.0, 0.0, 0}};
+    L.controls = c;
+    L.n_control = 1;
+    mem_sink mem;
+    nm_lcm_sink_options opt;
+    memset(&opt, 0, sizeof opt);
+    run_result r = run_lag(lc, &opt, &mem, 1.0, 1e-3, NULL);
+    assert_int_equal(r.st, NM_OK);
+    assert_int_equal(r.stats.applied, 1);
+    const double k = 2.0, t1 = 0.501, x1 = 1.0 - exp(-k * t1);
+    for (int i = 0; i < mem.n_row; i++) {
+        double t = mem_at(&mem, i, 0), x = mem_at(&mem, i, 1), u = mem_at(&mem, i, 2);
+        if (t < t1 - 1e-12) {
+            assert_near(u, 1.0, 0.0);
+            assert_near(x, 1.0 - exp(-k * t), 1e-5);
+        } else {
+            assert_near(u, 3.0, 0.0);
+            assert_near(x, 3.0 + (x1 - 3.0) * exp(-k * (t - t1)), 1e-5);
+        }
+    }
+    /* Echoed: an APPLIED event at t1, at the sequence number of its frame. */
+    int found = 0;
+    for (int e = 0; e < L.n_event; e++)
+        if (L.events[e].kind == NM_EVENT_T_APPLIED) {
+            found = 1;
+            assert_near(L.events[e].t, t1, 1e-12);
+            assert_string_equal(L.events[e].name, "u");
+            assert_near(L.events[e].value, 3.0, 0.0);
+            assert_int_equal(L.events[e].id, 1);
+            assert_int_equal(L.events[e].seq, 501);
+            assert_near(L.frames[501].values[1], 3.0, 0.0);
+            assert_int_equal(L.frames[501].n_applied, 1);
+        }
+    assert_true(found);
+    assert_non_null(strstr(r.notices, "live: u = 3 at t = 0.501 s"));
+    listener_free(&L);
+    mem_free(&mem);
+    lcm_destroy(lc);
+}
+
+/* A param set live: k = 5 at 0.2 s; k2 (derived, 2 k) follows; a release
+ * of u after a set returns it to its binding; the sim's own k is untouched. */
+static void live_param_and_release(void **state)
+{
+    (void)state;
+    lcm_t *lc = lcm_create("memq://");
+    listener L;
+    listen(&L, lc);
+    control_at c[] = {{0.2, NM_CONTROL_T_SET, "k", 5.0, 0.0, 0},
+                      {0.4, NM_CONTROL_T_SET, "u", 2.0, 0.0, 0},
+                      {0.6, NM_CONTROL_T_RELEASE, "u", 0.0, 0.0, 0}};
+    L.controls = c;
+    L.n_control = 3;
+    mem_sink mem;
+    nm_lcm_sink_options opt;
+    memset(&opt, 0, sizeof opt);
+    nm_sim *sim;
+    run_result r = run_lag(lc, &opt, &mem, 1.0, 1e-3, &sim);
+    assert_int_equal(r.st, NM_OK);
+    assert_int_equal(r.stats.applied, 3);
+    /* piecewise: k = 2, u = 1 to 0.201; k = 5 after; u = 2 on [0.401, 0.601) */
+    const double seg[][3] = {{0.201, 2.0, 1.0}, {0.401, 5.0, 1.0}, {0.601, 5.0, 2.0}, {1.0, 5.0, 1.0}};
+    double x = 0.0, t = 0.0;
+    for (int s = 0; s < 4; s++) {
+        x = seg[s][2] + (x - seg[s][2]) * exp(-seg[s][1] * (seg[s][0] - t));
+        t = seg[s][0];
+        if (s < 3) /* the row at each stop */
+            assert_near(mem_at(&mem, (int)lround(t * 1000.0), 1), x, 1e-5);
+    }
+    assert_near(mem_at(&mem, mem.n_row - 1, 1), x, 1e-5);
+    /* k2 = 2 k: 4 before 0.201, 10 after (the let k2x = k2 x shows it) */
+    int i0 = 150, i1 = 300;
+    assert_near(mem_at(&mem, i0, 3) / mem_at(&mem, i0, 1), 4.0, 1e-12);
+    assert_near(mem_at(&mem, i1, 3) / mem_at(&mem, i1, 1), 10.0, 1e-12);
+    assert_near(mem_at(&mem, 500, 2), 2.0, 0.0);
+    assert_near(mem_at(&mem, 700, 2), 1.0, 0.0);
+    assert_near(nm_sim_param(sim, "k"), 2.0, 0.0);
+    nm_sim_destroy(sim);
+    listener_free(&L);
+    mem_free(&mem);
+    lcm_destroy(lc);
+}
+
+/* A ramp of u from 1 to 3 over 0.1 s starting at 0.301: a staircase at the
+ * samples, exact at both ends. */
+static void live_ramp(void **state)
+{
+    (void)state;
+    lcm_t *lc = lcm_create("memq://");
+    listener L;
+    listen(&L, lc);
+    control_at c[] = {{0.3, NM_CONTROL_T_SET, "u", 3.0, 0.1, 0}};
+    L.controls = c;
+    L.n_control = 1;
+    mem_sink mem;
+    nm_lcm_sink_options opt;
+    memset(&opt, 0, sizeof opt);
+    run_result r = run_lag(lc, &opt, &mem, 0.6, 1e-3, NULL);
+    assert_int_equal(r.st, NM_OK);
+    assert_near(mem_at(&mem, 301, 2), 1.0, 1e-12);
+    assert_near(mem_at(&mem, 351, 2), 2.0, 1e-9);
+    assert_near(mem_at(&mem, 401, 2), 3.0, 0.0);
+    assert_near(mem_at(&mem, 550, 2), 3.0, 0.0);
+    assert_int_equal(r.stats.applied, 2); /* the start and the end of the ramp */
+    listener_free(&L);
+    mem_free(&mem);
+    lcm_destroy(lc);
+}
+
+/* Unknown names, values out of bounds, garbage: a clear notice each, a
+ * REJECTED event, and the run goes on unchanged. */
+static void bad_controls_are_reported_and_ignored(void **state)
+{
+    (void)state;
+    lcm_t *lc = lcm_create("memq://");
+    listener L;
+    listen(&L, lc);
+    control_at c[] = {{0.1, NM_CONTROL_T_SET, "uu", 3.0, 0.0, 0},
+                      {0.2, NM_CONTROL_T_SET, "k", 20.0, 0.0, 0},
+                      {0.3, NM_CONTROL_T_SET, "u", NAN, 0.0, 0},
+                      {0.4, NM_CONTROL_T_RELEASE, "k", 0.0, 0.0, 0},
+                      {0.5, 9, "u", 1.0, 0.0, 0}};
+    L.controls = c;
+    L.n_control = 5;
+    static const unsigned char junk[] = {1, 2, 3, 4, 5};
+    L.raw = junk;
+    L.raw_len = 5;
+    mem_sink mem;
+    nm_lcm_sink_options opt;
+    memset(&opt, 0, sizeof opt);
+    run_result r = run_lag(lc, &opt, &mem, 1.0, 1e-3, NULL);
+    assert_int_equal(r.st, NM_OK);
+    assert_int_equal(mem.n_row, 1001);
+    assert_int_equal(r.stats.applied, 0);
+    assert_int_equal(r.stats.rejected, 6);
+    const char *want[] = {"unknown input or param 'uu' (did you mean 'u'?)",
+                          "k = 20 1/s is out of its bounds [0, 10] 1/s",
+                          "u = nan is not a finite value",
+                          "'k' is a param: only an input can be released",
+                          "unknown action 9",
+                          "a message of 5 bytes that is not an nm.control_t",
+                          "ignored, the run goes on"};
+    for (size_t k = 0; k < sizeof want / sizeof want[0]; k++)
+        if (strstr(r.notices, want[k]) == NULL)
+            fail_msg("notices lack \"%s\":\n%s", want[k], r.notices);
+    assert_near(mem_at(&mem, 1000, 1), 1.0 - exp(-2.0), 1e-5);
+    int rejected = 0;
+    for (int e = 0; e < L.n_event; e++)
+        rejected += L.events[e].kind == NM_EVENT_T_REJECTED;
+    assert_int_equal(rejected, 6);
+    listener_free(&L);
+    mem_free(&mem);
+    lcm_destroy(lc);
+}
+
+/* --lcm-rate: every 10th row a frame, sequence numbers still contiguous. */
+static void decimation(void **state)
+{
+    (void)state;
+    lcm_t *lc = lcm_create("memq://");
+    listener L;
+    listen(&L, lc);
+    mem_sink mem;
+    nm_lcm_sink_options opt;
+    memset(&opt, 0, sizeof opt);
+    opt.every = 10;
+    opt.also_every = 2;
+    run_result r = run_lag(lc, &opt, &mem, 1.0, 1e-3, NULL);
+    assert_int_equal(r.st, NM_OK);
+    assert_int_equal(L.n_frame, 101);
+    assert_int_equal(mem.n_row, 501);
+    for (int k = 0; k < L.n_frame; k++) {
+        assert_int_equal(L.frames[k].seq, k);
+        assert_near(L.frames[k].t, k * 0.01, 1e-12);
+    }
+    assert_near(L.schema->rate, 100.0, 1e-9);
+    listener_free(&L);
+    mem_free(&mem);
+    lcm_destroy(lc);
+}
+
+/* The event log: lcm-logger's format, every event stamped in simulation
+ * time (us), frames decodable, in order. */
+static void event_log_in_simulation_time(void **state)
+{
+    (void)state;
+    char path[] = "/tmp/nm_test_lcm_XXXXXX";
+    int fd = mkstemp(path);
+    assert_true(fd >= 0);
+    mem_sink mem;
+    nm_lcm_sink_options opt;
+    memset(&opt, 0, sizeof opt);
+    opt.log_path = path;
+    nm_sim *sim = nm_sim_create(&lag_model);
+    nm_sim_set_t_end(sim, 0.5);
+    nm_sim_set_sample(sim, 0.01);
+    nm_sink also = mem_sink_of(&mem);
+    opt.also = &also;
+    opt.sample = 0.01;
+    nm_lcm_sink *ls;
+    char err[256];
+    assert_int_equal(nm_lcm_sink_create(&lag_model, &opt, &ls, err, sizeof err), NM_OK);
+    nm_sink rows = nm_lcm_sink_rows(ls);
+    assert_int_equal(nm_sim_run_live(sim, &rows, NULL), NM_OK);
+    nm_lcm_sink_destroy(ls);
+    nm_sim_destroy(sim);
+
+    lcm_eventlog_t *log = lcm_eventlog_create(path, "r");
+    assert_non_null(log);
+    int n_frame = 0, n_schema = 0;
+    int64_t last_ts = -1;
+    lcm_eventlog_event_t *ev;
+    while ((ev = lcm_eventlog_read_next_event(log)) != NULL) {
+        assert_true(ev->timestamp >= last_ts);
+        last_ts = ev->timestamp;
+        if (strcmp(ev->channel, "nm.lag") == 0) {
+            nm_frame_t f;
+            assert_true(nm_frame_t_decode(ev->data, 0, ev->datalen, &f) == ev->datalen);
+            assert_int_equal(f.seq, n_frame);
+            assert_true(f.t == mem_at(&mem, n_frame, 0));
+            assert_true(f.values[0] == mem_at(&mem, n_frame, 1));
+            assert_true(ev->timestamp == llround(f.t * 1e6));
+            assert_true(f.utime == ev->timestamp);
+            nm_frame_t_decode_cleanup(&f);
+            n_frame++;
+        } else if (strcmp(ev->channel, "nm.lag.schema") == 0) {
+            n_schema++;
+        }
+        lcm_eventlog_free_event(ev);
+    }
+    lcm_eventlog_destroy(log);
+    assert_int_equal(n_frame, 51);
+    assert_int_equal(n_schema, 1);
+    assert_int_equal(last_ts, 500000);
+    unlink(path);
+    mem_free(&mem);
+}
+
+/* A bad URL or an unwritable log: an error before anything runs. */
+static void bad_url_and_log_fail_at_create(void **state)
+{
+    (void)state;
+    nm_lcm_sink *ls = (nm_lcm_sink *)1;
+    char err[512];
+    nm_lcm_sink_options opt;
+    memset(&opt, 0, sizeof opt);
+    opt.url = "nosuchprovider://x";
+    assert_int_equal(nm_lcm_sink_create(&lag_model, &opt, &ls, err, sizeof err), NM_ERR_USAGE);
+    assert_null(ls);
+    assert_non_null(strstr(err, "cannot create an LCM provider for 'nosuchprovider://x'"));
+    opt.url = "udpm://not-an-address:xx";
+    assert_int_equal(nm_lcm_sink_create(&lag_model, &opt, &ls, err, sizeof err), NM_ERR_USAGE);
+    opt.url = NULL;
+    opt.log_path = "/nonexistent/dir/run.lcmlog";
+    assert_int_equal(nm_lcm_sink_create(&lag_model, &opt, &ls, err, sizeof err), NM_ERR_IO);
+    assert_non_null(strstr(err, "--lcm-log: cannot open '/nonexistent/dir/run.lcmlog'"));
+    nm_lcm_sink_destroy(NULL);
+}
+
+static double now_s(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* --realtime 4: 0.4 s simulated in 0.1 s of wall time (within 20 ms), rows
+ * paced all along; a factor no machine reaches reports overruns. */
+static void realtime_pacing_and_overruns(void **state)
+{
+    (void)state;
+    lcm_t *lc = lcm_create("memq://");
+    listener L;
+    listen(&L, lc);
+    mem_sink mem;
+    nm_lcm_sink_options opt;
+    memset(&opt, 0, sizeof opt);
+    opt.realtime = 4.0;
+    double t0 = now_s();
+    run_result r = run_lag(lc, &opt, &mem, 0.4, 1e-3, NULL);
+    double wall = now_s() - t0;
+    assert_int_equal(r.st, NM_OK);
+    assert_near(wall, 0.1, 0.02);
+    assert_near(r.stats.wall, 0.1, 0.01);
+    assert_true(r.stats.max_lag < 0.01);
+    listener_free(&L);
+    mem_free(&mem);
+
+    listen(&L, lc);
+    memset(&opt, 0, sizeof opt);
+    opt.realtime = 1e8; /* 10000 rows in 0.1 ms */
+    r = run_lag(lc, &opt, &mem, 10.0, 1e-3, NULL);
+    assert_int_equal(r.st, NM_OK);
+    assert_true(r.stats.overruns > 0);
+    assert_true(r.stats.max_lag > 1e-3);
+    assert_true(L.frames[L.n_frame - 1].overruns == r.stats.overruns);
+    assert_true(L.frames[L.n_frame - 1].lag > 1e-3);
+    assert_true(L.events[L.n_event - 1].overruns == r.stats.overruns);
+    listener_free(&L);
+    mem_free(&mem);
+    lcm_destroy(lc);
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(memq_frames_equal_rows),
+        cmocka_unit_test(live_input_changes_the_trajectory),
+        cmocka_unit_test(live_param_and_release),
+        cmocka_unit_test(live_ramp),
+        cmocka_unit_test(bad_controls_are_reported_and_ignored),
+        cmocka_unit_test(decimation),
+        cmocka_unit_test(event_log_in_simulation_time),
+        cmocka_unit_test(bad_url_and_log_fail_at_create),
+        cmocka_unit_test(realtime_pacing_and_overruns),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}
