@@ -392,10 +392,8 @@ static void write_target(nm_live_edit *e, live_target *g, double v)
 static void applied(nm_lcm_sink *ls, const live_target *g, double t, int64_t id, double v,
                     const char *what)
 {
-    char unit[128], text[512];
-    unit_text(g, unit, sizeof unit);
-    nm__format(text, sizeof text, "%s %s%s%s at t = %.6g s", g->name, what, unit,
-               isnan(v) ? " (its own binding)" : "", t);
+    char text[512];
+    nm__format(text, sizeof text, "%s %s at t = %.6g s", g->name, what, t);
     ls->stats.applied++;
     send_event(ls, NM_EVENT_T_APPLIED, t, id, g->name, v, text);
     fprintf(ls->notices, "live: %s\n", text);
@@ -419,13 +417,15 @@ static nm_status live_apply(void *ctx, nm_live_edit *e)
     for (int q = 0; q < ls->n_queue; q++) {
         const pending *p = &ls->queue[q];
         live_target *g = &ls->targets[p->target];
+        char unit[128];
+        unit_text(g, unit, sizeof unit);
         if (g->ramping) {
             g->ramping = 0;
             ls->n_ramping--;
         }
         if (p->action == NM_CONTROL_T_RELEASE) {
             write_target(e, g, NAN);
-            applied(ls, g, t, p->id, NAN, "released");
+            applied(ls, g, t, p->id, NAN, "released (back to its own binding)");
             continue;
         }
         if (g->is_param && moves_delay(ls, e, g->index, p->value)) {
@@ -442,13 +442,13 @@ static nm_status live_apply(void *ctx, nm_live_edit *e)
             g->t0 = t;
             g->t1 = t + p->ramp;
             g->ramp_id = p->id;
-            nm__format(what, sizeof what, "ramps from %.6g to %.6g over %g s:", g->from, g->to,
-                       p->ramp);
+            nm__format(what, sizeof what, "ramps from %.6g%s to %.6g%s over %g s", g->from, unit,
+                       g->to, unit, p->ramp);
             applied(ls, g, t, p->id, p->value, what);
             continue;
         }
         write_target(e, g, p->value);
-        nm__format(what, sizeof what, "= %.6g", p->value);
+        nm__format(what, sizeof what, "= %.6g%s", p->value, unit);
         applied(ls, g, t, p->id, p->value, what);
     }
     ls->n_queue = 0;
@@ -462,7 +462,9 @@ static nm_status live_apply(void *ctx, nm_live_edit *e)
         if (f >= 1.0) {
             g->ramping = 0;
             ls->n_ramping--;
-            nm__format(what, sizeof what, "= %.6g (ramp done)", g->to);
+            char unit[128];
+            unit_text(g, unit, sizeof unit);
+            nm__format(what, sizeof what, "= %.6g%s (ramp done)", g->to, unit);
             applied(ls, g, t, g->ramp_id, g->to, what);
         }
     }
