@@ -73,6 +73,19 @@ def stiffness(d):
     return static, dynamic
 
 
+def bode(exe, sets, out):
+    """Frequency response stretch -> force of the clamped single muscle at rest."""
+    args = [str(exe), "bode", "stretch", "force", "--experiment", "ramp_hold", "--f", "0.5:100:120"]
+    for s in sets:
+        args += ["--set", s]
+    proc = subprocess.run(args, capture_output=True, text=True)
+    if proc.returncode != 0:
+        sys.exit(f"reproduce: bode failed: {proc.stderr.strip()}")
+    Path(out).write_text(proc.stdout)
+    rows = [r.split(",") for r in proc.stdout.splitlines() if r and not r.startswith(("#", "f_hz"))]
+    return np.array(rows, dtype=float)
+
+
 def figure(runs, panels, title, path, t_range=None):
     """One column of panels, each a signal with the conditions overlaid."""
     fig, axes = plt.subplots(len(panels), 1, sharex=True, figsize=(7.5, 2.1 * len(panels)))
@@ -135,6 +148,25 @@ def main():
            f"Fig. 5's input: position sd {np.std(pert['load']) * 1e3:.2f} mm, "
            f"velocity sd {np.std(vel) * 1e3:.1f} mm/s", a.out / "fig5_input.png")
 
+    conditions = [("Normal: both loops intact", []), ("RI loop removed", ["m.RI.gain=0"]),
+                  ("β loop removed", ["m.beta.gain=0"])]
+    fig, (ax_m, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(7.5, 5.5))
+    for (label, sets), style in zip(conditions, ["-", "--", ":"]):
+        b = bode(single, sets, a.out / f"bode_{label.split()[0].lower()}.csv")
+        ax_m.loglog(b[:, 0], b[:, 1] / 1e3, style, label=label)
+        ax_p.semilogx(b[:, 0], b[:, 3], style)
+    ax_m.set_ylabel("Stiffness (N/mm)")
+    ax_p.set_ylabel("Phase (deg)")
+    ax_p.set_xlabel("Frequency (Hz)")
+    ax_m.legend(fontsize=8)
+    for ax in (ax_m, ax_p):
+        ax.grid(alpha=0.3, which="both")
+    fig.suptitle("Fig. 5 (top), single muscle: dynamic stiffness, force / imposed length, "
+                 "at rest (delays exact)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(a.out / "fig5_stiffness.png", dpi=110)
+    plt.close(fig)
+
     rows = []
     for key in ("ramp_normal", "ramp_no_RI", "ramp_no_beta"):
         label, d = data[key]
@@ -148,8 +180,8 @@ def main():
     print(f"  {'condition':32s} {'static (N/mm)':>14s} {'dynamic (N/mm)':>15s}")
     for label, s, dyn in rows:
         print(f"  {label:32s} {s:14.3f} {dyn:15.3f}")
-    print(f"wrote CSVs, fig3.png, fig4.png, fig4_drive.png, fig5_input.png, fig6.png and "
-          f"stiffness.csv to {a.out}")
+    print(f"wrote CSVs, fig3.png, fig4.png, fig4_drive.png, fig5_stiffness.png, "
+          f"fig5_input.png, fig6.png and stiffness.csv to {a.out}")
 
 
 if __name__ == "__main__":
