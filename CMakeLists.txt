@@ -20,6 +20,7 @@ if(NM_SANITIZE)
 endif()
 
 find_package(SUNDIALS 6.4 REQUIRED)
+find_package(NLopt REQUIRED)
 find_package(Python3 REQUIRED COMPONENTS Interpreter)
 
 enable_testing()

@@ -39,6 +39,7 @@ add_library(nmrt STATIC
   src/solver.c
   src/delay.c
   src/analysis.c
+  src/optimise.c
   src/cli_analysis.c
   src/csv.c
   src/cli.c
@@ -58,6 +59,7 @@ target_link_libraries(nmrt PUBLIC
   SUNDIALS::cvode_shared
   SUNDIALS::kinsol_shared
   ${NM_LAPACKE_LIBRARY}
+  NLopt::nlopt
   SUNDIALS::nvecserial_shared
   SUNDIALS::sunlinsoldense_shared
   SUNDIALS::sunmatrixdense_shared
@@ -79,11 +81,11 @@ if(NM_SANITIZE)
   set(_nmrt_sanitize "-fsanitize=address,undefined ")
 endif()
 file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/nmrt-link.txt CONTENT
-  "${_nmrt_sanitize}-I${CMAKE_CURRENT_SOURCE_DIR}/include $<TARGET_FILE:nmrt> -lsundials_cvode -lsundials_kinsol -lsundials_nvecserial -lsundials_sunlinsoldense -lsundials_sunmatrixdense -llapacke ${_nmrt_lcm} -lm\n")
+  "${_nmrt_sanitize}-I${CMAKE_CURRENT_SOURCE_DIR}/include $<TARGET_FILE:nmrt> -lsundials_cvode -lsundials_kinsol -lsundials_nvecserial -lsundials_sunlinsoldense -lsundials_sunmatrixdense -llapacke -lnlopt ${_nmrt_lcm} -lm\n")
 
 # The same line for an installed libnmrt, written at install time so that
 # `cmake --install --prefix P` gets P; `nmc build` looks in <prefix>/share/nm.
-set(_nmrt_libs "-lsundials_cvode -lsundials_kinsol -lsundials_nvecserial -lsundials_sunlinsoldense -lsundials_sunmatrixdense -llapacke ${_nmrt_lcm} -lm")
+set(_nmrt_libs "-lsundials_cvode -lsundials_kinsol -lsundials_nvecserial -lsundials_sunlinsoldense -lsundials_sunmatrixdense -llapacke -lnlopt ${_nmrt_lcm} -lm")
 install(CODE "
   file(WRITE \"\$ENV{DESTDIR}\${CMAKE_INSTALL_PREFIX}/share/nm/nmrt-link.txt\"
        \"${_nmrt_sanitize}-I\${CMAKE_INSTALL_PREFIX}/${CMAKE_INSTALL_INCLUDEDIR} \${CMAKE_INSTALL_PREFIX}/${CMAKE_INSTALL_LIBDIR}/$<TARGET_FILE_NAME:nmrt> ${_nmrt_libs}\\n\")

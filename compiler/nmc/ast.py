@@ -207,6 +207,16 @@ class Pathway(Decl):
 
 
 @dataclass
+class Optimise(Decl):
+    name: str
+    vary: list            # [(pattern, pos, bounds or None)]
+    objective: tuple | None  # ("mre",) | ("integral"|"max"|"final", expr, exp name, exp pos) | ("fit", signal, pos, file, file pos, exp name, exp pos)
+    objective_pos: SourcePos | None
+    settings: dict        # delays, algorithm, maxeval, maxtime, seed, starts: (value, pos)
+    constraint: tuple | None  # (op, expr, pos)
+
+
+@dataclass
 class Module:
     """One parsed file."""
 

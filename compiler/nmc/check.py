@@ -541,7 +541,72 @@ class Dims:
         return self._num_or_bool(c)
 
 
-RULES = (check_names, check_derivatives, check_calls, check_cycles, check_static, check_units)
+def vary_params(flat: FlatModel, opt) -> list:
+    """(param name, pattern pos, bounds exprs or None) for every param a
+    `vary` pattern matches, in declaration order, each once."""
+    import fnmatch
+    out, seen = [], set()
+    for pattern, pos, bounds in opt.vary:
+        for name, d in flat.symbols.items():
+            if kind_of(d) == "param" and fnmatch.fnmatchcase(name, pattern) and name not in seen:
+                seen.add(name)
+                out.append((name, pos, bounds))
+    return out
+
+
+ALGORITHM = __import__("re").compile(r"^(global|local|[GL][ND]_[A-Z0-9_]+|AUGLAG\w*|G_MLSL\w*)$")
+
+
+def check_optimisations(flat: FlatModel, errors: list) -> None:
+    """Each optimise block varies bounded params and has a known objective."""
+    import fnmatch
+    experiments = {e.name for e in flat.experiments}
+    params = [n for n, d in flat.symbols.items() if kind_of(d) == "param"]
+    for opt in flat.optimisations:
+        if not opt.vary:
+            errors.append(ArgumentError(opt.pos, f"optimisation '{opt.name}' varies nothing; "
+                                        "add a line vary NAME, ..."))
+        for pattern, pos, _ in opt.vary:
+            if not any(fnmatch.fnmatchcase(n, pattern) for n in params):
+                errors.append(UnknownName(pos, f"vary '{pattern}' matches no param"
+                                          + did_you_mean(pattern, params)))
+        for name, pos, bounds in vary_params(flat, opt):
+            if bounds is None and not flat.symbols[name].bounds:
+                errors.append(NotConstant(pos, f"param '{name}' has no bounds; declare them "
+                                          f"(param {name} = ... in [lo, hi]) or give them here "
+                                          f"(vary {name} in [lo, hi])"))
+        if opt.objective is None:
+            errors.append(ArgumentError(opt.pos, f"optimisation '{opt.name}' has no objective; "
+                                        "add minimise mre, or minimise integral(...) over E"))
+            continue
+        kind = opt.objective[0]
+        if kind != "mre":
+            exp, exp_pos = (opt.objective[5], opt.objective[6]) if kind == "fit" else \
+                (opt.objective[2], opt.objective[3])
+            if exp not in experiments:
+                errors.append(UnknownName(exp_pos, f"unknown experiment '{exp}'"
+                                          + did_you_mean(exp, experiments)))
+        if kind not in ("mre", "fit", "integral", "max", "final"):
+            errors.append(UnknownName(opt.objective[4], f"unknown objective '{kind}'; use mre, "
+                                      "integral(...), max(...), final(...) or fit"))
+        if kind == "fit":
+            sig = flat.symbols.get(opt.objective[1])
+            if sig is None or kind_of(sig) not in SIGNAL_KINDS:
+                errors.append(UnknownName(opt.objective[2], f"'{opt.objective[1]}' is not a signal "
+                                          "of the model" + did_you_mean(opt.objective[1], flat.symbols)))
+        if opt.constraint is not None and opt.constraint[0] not in ("<", "<="):
+            errors.append(ArgumentError(opt.constraint[2], "a constraint reads subject to mre < VALUE"))
+        algo = opt.settings.get("algorithm")
+        if algo and not ALGORITHM.match(algo[0]):
+            errors.append(UnknownName(algo[1], f"unknown algorithm '{algo[0]}'; use global, local or "
+                                      "an NLopt name such as GN_CRS2_LM or LN_SBPLX"))
+        delays = opt.settings.get("delays")
+        if delays and not (1 <= delays[0] <= 8 and delays[0] == int(delays[0])):
+            errors.append(ArgumentError(delays[1], "the Padé order must be a whole number 1 to 8"))
+
+
+RULES = (check_names, check_derivatives, check_calls, check_cycles, check_static, check_units,
+         check_optimisations)
 
 
 def check(flat: FlatModel, errors: list) -> None:

@@ -49,6 +49,7 @@ class FlatModel:
     ports: dict = field(default_factory=dict)        # port (a let) name -> Port
     reported: set = field(default_factory=set)       # positions of names already reported unknown
     output_lets: set = field(default_factory=set)    # lets declared with `output NAME = EXPR`
+    optimisations: list = field(default_factory=list)  # Optimise decls (objective lets declared)
 
 
 def kind_of(decl) -> str:
@@ -138,6 +139,14 @@ def elaborate(module: ast.Module, errors: list[NmError]) -> FlatModel:
             lib.use(d, module.file)
         elif isinstance(d, (ast.Component, ast.Function)):
             lib.add(d)
+        elif isinstance(d, ast.Optimise):
+            if any(o.name == d.name for o in flat.optimisations):
+                errors.append(DuplicateName(d.pos, f"optimisation '{d.name}' is already declared"))
+                continue
+            flat.optimisations.append(d)
+            if d.objective and d.objective[0] not in ("mre", "fit"):
+                # the functional's integrand is a signal of the model: optimise.NAME
+                body.append(ast.Let(d.objective[4], f"optimise.{d.name}", None, d.objective[1]))
         elif isinstance(d, ast.Experiment):
             if d.name in exps:
                 errors.append(DuplicateName(d.pos, f"experiment '{d.name}' is already declared "

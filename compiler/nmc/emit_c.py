@@ -98,6 +98,15 @@ class Emitter:
     def param_index(self, name: str) -> int:
         return self.param_idx[name]
 
+    def objective(self, o) -> str:
+        return "NM_OBJ_" + o.objective.upper()
+
+    def experiment_index(self, name) -> int:
+        return next((i for i, e in enumerate(self.ir.experiments) if e.name == name), -1)
+
+    def signal_index_or(self, name) -> int:
+        return self.signal_index[name] if name is not None else -1
+
     def bindings(self, q: Quantity) -> list:
         """(experiment index, name, expr) for each experiment that binds input q."""
         return [(i, e.name, e.binds[q.name]) for i, e in enumerate(self.ir.experiments)

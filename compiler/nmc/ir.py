@@ -92,6 +92,25 @@ class Experiment:
 
 
 @dataclass
+class Optimisation:
+    """An optimise block, resolved: what varies, within what, towards what."""
+
+    name: str
+    vary: list            # [(param name, lo, hi)] SI
+    objective: str        # mre, integral, max, final, fit
+    experiment: str | None
+    signal: str | None    # the recorded signal: optimise.NAME, or the fitted one
+    data: tuple           # fit: (t list, value list)
+    pade: int
+    algorithm: str
+    maxeval: int
+    maxtime: float
+    seed: int
+    starts: int
+    constraint: float | None  # subject to mre < constraint
+
+
+@dataclass
 class IRModel:
     name: str
     title: str
@@ -105,6 +124,7 @@ class IRModel:
     tables: list = field(default_factory=list)
     delays: list = field(default_factory=list)
     tf_rest: list = field(default_factory=list)  # (first state name, input u, D(0)) per tf()
+    optimisations: list = field(default_factory=list)
 
     @property
     def signals(self) -> list:
@@ -234,7 +254,65 @@ def lower(flat: FlatModel, errors: list[NmError]) -> IRModel:
     for e in flat.experiments:
         ir.experiments.append(_experiment(e, flat, consts, lambda d, x: value(d, x, ""), fold, errors))
     _slice_lets(ir, errors)
+    params = {q.name: q for q in ir.params}
+    for opt in flat.optimisations:
+        ir.optimisations.append(_optimisation(opt, flat, params, consts, errors))
     return ir
+
+
+def _optimisation(opt, flat, params, consts, errors) -> "Optimisation":
+    from .check import vary_params
+    vary = []
+    for name, _, bounds in vary_params(flat, opt):
+        q = params[name]
+        if bounds is not None:
+            scale = declared_scale(flat.symbols[name])
+            lo, hi = (_const(b, consts, errors) * (scale if is_bare_number(b) else 1.0) for b in bounds)
+        else:
+            lo, hi = q.lo, q.hi
+        if not lo < hi:
+            errors.append(NotConstant(opt.pos, f"the bounds of '{name}' are empty: [{lo:g}, {hi:g}]"))
+        vary.append((name, lo, hi))
+    kind = opt.objective[0]
+    experiment, signal, data = None, None, ([], [])
+    if kind in ("integral", "max", "final"):
+        experiment, signal = opt.objective[2], f"optimise.{opt.name}"
+    elif kind == "fit":
+        signal, experiment = opt.objective[1], opt.objective[5]
+        data = _fit_data(opt, flat.file, errors)
+    get = lambda key, default: opt.settings[key][0] if key in opt.settings else default  # noqa: E731
+    maxtime = get("maxtime", None)
+    constraint = None
+    if opt.constraint is not None:
+        constraint = _const(opt.constraint[1], consts, errors)
+    return Optimisation(opt.name, vary, kind, experiment, signal, data, int(get("delays", 5)),
+                        get("algorithm", "global"), int(get("maxeval", 2000)),
+                        _const(maxtime, consts, errors) if maxtime is not None else 0.0,
+                        int(get("seed", 1)), int(get("starts", 1)), constraint)
+
+
+def _fit_data(opt, model_file, errors):
+    """The t column and the fitted signal's column of a fit's CSV file."""
+    _, signal, _, file, file_pos, _, _ = opt.objective
+    path = Path(model_file).parent / file
+    try:
+        with open(path, newline="") as f:
+            rows = [r for r in csv.reader(f) if r and not r[0].lstrip().startswith("#")]
+    except OSError as ex:
+        errors.append(FileError(file_pos, f"cannot read data '{file}': {ex.strerror}"))
+        return ([], [])
+    header = [h.strip() for h in rows[0]] if rows else []
+    for want in ("t", signal):
+        if want not in header:
+            errors.append(FileError(file_pos, f"data '{file}' has no column '{want}' "
+                                    f"(columns: {', '.join(header)})"))
+            return ([], [])
+    ti, vi = header.index("t"), header.index(signal)
+    try:
+        return ([float(r[ti]) for r in rows[1:]], [float(r[vi]) for r in rows[1:]])
+    except (ValueError, IndexError):
+        errors.append(FileError(file_pos, f"data '{file}' has a row that is not numbers"))
+        return ([], [])
 
 
 class _Magnitudes:

@@ -330,6 +330,73 @@ class _Build(Transformer):
                            gain[1] if gain else None, delay[1] if delay else None)
 
     @v_args(meta=True)
+    def optimise(self, meta, items):
+        name, *stmts = items
+        vary, objective, obj_pos, settings, constraint = [], None, None, {}, None
+        for kind, payload, pos in (x for x in stmts if x is not None):
+            if kind == "vary":
+                vary.extend(payload)
+            elif kind == "minimise":
+                objective, obj_pos = payload, pos
+            elif kind == "subject":
+                constraint = payload
+            else:
+                settings[kind] = (payload, pos)
+        return ast.Optimise(self._tpos(name), str(name), vary, objective, obj_pos, settings,
+                            constraint)
+
+    def vary_stmt(self, items):
+        return ("vary", items, None)
+
+    def vary_item(self, items):
+        tok, bounds = items
+        return (str(tok), self._tpos(tok), bounds)
+
+    @v_args(meta=True)
+    def minimise_stmt(self, meta, items):
+        return ("minimise", items[0], self._pos(meta))
+
+    def obj_mre(self, items):
+        return ("mre",)
+
+    def obj_functional(self, items):
+        fname, expr, exp = items
+        return (str(fname), expr, str(exp), self._tpos(exp), self._tpos(fname))
+
+    def obj_fit(self, items):
+        ref, file, exp = items
+        return ("fit", ref.name, ref.pos, str(file)[1:-1], self._tpos(file), str(exp), self._tpos(exp))
+
+    @v_args(meta=True)
+    def delays_opt(self, meta, items):
+        return ("delays", float(items[0]), self._pos(meta))
+
+    @v_args(meta=True)
+    def algorithm_stmt(self, meta, items):
+        return ("algorithm", str(items[0]), self._pos(meta))
+
+    @v_args(meta=True)
+    def maxeval_stmt(self, meta, items):
+        return ("maxeval", float(items[0]), self._pos(meta))
+
+    @v_args(meta=True)
+    def maxtime_stmt(self, meta, items):
+        return ("maxtime", items[0], self._pos(meta))
+
+    @v_args(meta=True)
+    def seed_stmt(self, meta, items):
+        return ("seed", float(items[0]), self._pos(meta))
+
+    @v_args(meta=True)
+    def starts_stmt(self, meta, items):
+        return ("starts", float(items[0]), self._pos(meta))
+
+    @v_args(meta=True)
+    def subject_stmt(self, meta, items):
+        op, value = items
+        return ("subject", (str(op), value, self._pos(meta)), self._pos(meta))
+
+    @v_args(meta=True)
     def header(self, meta, items):
         name, title = items
         return (str(name), self._doc(title), self._tpos(name))

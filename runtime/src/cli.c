@@ -15,7 +15,7 @@
 typedef struct nm_cli {
     int list, help;
     const char *experiment, *variant, *out, *record;
-    const char *t_end, *sample, *rtol, *atol, *delays, *start;
+    const char *t_end, *sample, *rtol, *atol, *delays, *start, *params;
     int n_set;
     const char **set;          /* argc entries, the --set values in order */
     nm__live_flags live;       /* --lcm, --channel, --lcm-rate, --realtime, --lcm-log */
@@ -30,7 +30,7 @@ static const struct {
     {"--list", OPT_FLAG}, {"--help", OPT_FLAG}, {"--experiment", OPT_VALUE},
     {"--variant", OPT_VALUE}, {"--set", OPT_VALUE}, {"--t-end", OPT_VALUE},
     {"--sample", OPT_VALUE}, {"--rtol", OPT_VALUE}, {"--atol", OPT_VALUE},
-    {"--out", OPT_VALUE}, {"--record", OPT_VALUE}, {"--delays", OPT_VALUE}, {"--start", OPT_VALUE},
+    {"--out", OPT_VALUE}, {"--record", OPT_VALUE}, {"--delays", OPT_VALUE}, {"--start", OPT_VALUE}, {"--params", OPT_VALUE},
     {"--lcm", OPT_VALUE}, {"--channel", OPT_VALUE}, {"--lcm-rate", OPT_VALUE},
     {"--realtime", OPT_OPTIONAL}, {"--lcm-log", OPT_VALUE},
 };
@@ -77,6 +77,7 @@ static void store(nm_cli *cli, const char *name, const char *value)
     else if (strcmp(name, "--record") == 0) cli->record = value;
     else if (strcmp(name, "--delays") == 0) cli->delays = value;
     else if (strcmp(name, "--start") == 0) cli->start = value;
+    else if (strcmp(name, "--params") == 0) cli->params = value;
     else if (strcmp(name, "--lcm") == 0) cli->live.lcm = value;
     else if (strcmp(name, "--channel") == 0) cli->live.channel = value;
     else if (strcmp(name, "--lcm-rate") == 0) cli->live.rate = value;
@@ -147,6 +148,8 @@ static void print_help(const nm_model *m)
           "  --delays MODE       exact (default: stored history, solver steps capped at the\n"
           "                      shortest delay) or pade:N (each delay an N-state Padé\n"
           "                      filter, N = 1..8)\n"
+          "  --params FILE       set the params of FILE's \"params\" object (the JSON that\n"
+          "                      the optimise sub-command writes); --set still wins\n"
           "  --start MODE        equilibrium: start at rest (delays' histories filled with\n"
           "                      it), or initial (the model's initial values, the default)\n"
           "  --lcm URL           stream the recorded signals over LCM (e.g.\n"
@@ -171,6 +174,7 @@ static void print_help(const nm_model *m)
           "                                low-frequency stiffness d tau / d q: linear, and by\n"
           "                                moving q by D and settling the model\n"
           "  bode IN OUT [--f 0.1:100:200] frequency response in Hz (delays exact)\n"
+          "  optimise NAME                 run the model's optimise block NAME (NLopt), JSON out\n"
           "\n"
           "Times take units (--sample 0.5ms); a bare number is SI (seconds). Options are\n"
           "written --flag value or --flag=value. Exit status: 0 on success, 1 when the\n"
@@ -523,6 +527,8 @@ static int configure(nm_sim *sim, const nm_model *m, const nm_cli *cli)
             return usage_error("%s", nm_sim_error(sim));
         return usage_error("--record: %s", nm_sim_error(sim));
     }
+    if (cli->params && (st = nm_sim_load_params(sim, cli->params)))
+        return usage_error("--params: %s", nm_sim_error(sim));
     for (int k = 0; k < cli->n_set; k++) {
         const char *a = cli->set[k], *eq = strchr(a, '=');
         st = nm_sim_set_text(sim, a);

@@ -539,6 +539,16 @@ static int cmd_stiffness(nm_sim *sim, const an_args *a)
     return rc;
 }
 
+static int cmd_optimise(nm_sim *sim, const an_args *a)
+{
+    if (a->n_pos != 1)
+        return fail(2, "optimise needs the name of an optimise block: optimise NAME%s%s", "", "");
+    nm_status st = nm_optimise(sim, a->pos[0], stdout, stderr);
+    if (st == NM_OK)
+        return 0;
+    return fail(st == NM_ERR_NAME || st == NM_ERR_USAGE ? 2 : 1, "%s%s", nm_sim_error(sim), "");
+}
+
 int nm__analysis_main(nm_sim *sim, int argc, char **argv)
 {
     an_args a;
@@ -550,8 +560,9 @@ int nm__analysis_main(nm_sim *sim, int argc, char **argv)
     if (rc == 0)
         rc = nm__cli_configure(sim, a.n_rest, a.rest);
     const char *cmd = argv[0];
-    if (rc == 0 && a.n_pos > 0 && strcmp(cmd, "bode") != 0)
-        rc = fail(2, "%s takes no argument '%s'", cmd, a.pos[0]);
+    int takes = strcmp(cmd, "bode") == 0 ? 2 : (strcmp(cmd, "optimise") == 0 || strcmp(cmd, "optimize") == 0);
+    if (rc == 0 && a.n_pos > takes)
+        rc = fail(2, "%s: unexpected argument '%s'", cmd, a.pos[a.n_pos - 1]);
     if (rc == 0) {
         if (strcmp(cmd, "equilibrium") == 0)
             rc = cmd_equilibrium(sim);
@@ -563,9 +574,11 @@ int nm__analysis_main(nm_sim *sim, int argc, char **argv)
             rc = cmd_bode(sim, &a);
         else if (strcmp(cmd, "stiffness") == 0)
             rc = cmd_stiffness(sim, &a);
+        else if (strcmp(cmd, "optimise") == 0 || strcmp(cmd, "optimize") == 0)
+            rc = cmd_optimise(sim, &a);
         else
-            rc = fail(2, "unknown sub-command '%s' (equilibrium, linearise, eig, stiffness, bode; "
-                      "see --help)%s", cmd, "");
+            rc = fail(2, "unknown sub-command '%s' (equilibrium, linearise, eig, stiffness, bode, "
+                      "optimise; see --help)%s", cmd, "");
     }
     free(a.rest);
     return rc;

@@ -334,6 +334,64 @@ nm_status nm_sim_set_delays(nm_sim *sim, nm_delay_mode mode, int pade_order)
     return NM_OK;
 }
 
+nm_status nm_sim_load_params(nm_sim *sim, const char *path)
+{
+    FILE *f = fopen(path, "r");
+    if (f == NULL)
+        return nm__fail(sim, NM_ERR_IO, "cannot open '%s'", path);
+    char *text = NULL;
+    size_t len = 0, cap = 0;
+    for (int ch; (ch = fgetc(f)) != EOF;) {
+        if (len + 2 > cap) {
+            cap = cap ? 2 * cap : 4096;
+            char *t = realloc(text, cap);
+            if (t == NULL) {
+                free(text);
+                fclose(f);
+                return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+            }
+            text = t;
+        }
+        text[len++] = (char)ch;
+    }
+    fclose(f);
+    if (text == NULL)
+        return nm__fail(sim, NM_ERR_USAGE, "'%s' is empty", path);
+    text[len] = '\0';
+    /* The last "params": {"name": number, ...} object: the best of an
+     * optimisation (earlier ones belong to its starts). */
+    char *obj = NULL;
+    for (char *p = strstr(text, "\"params\""); p != NULL; p = strstr(p + 1, "\"params\""))
+        obj = p;
+    nm_status st = NM_OK;
+    char *p = obj ? strchr(obj + 8, '{') : NULL;
+    if (p == NULL)
+        st = nm__fail(sim, NM_ERR_USAGE, "'%s' has no \"params\" object", path);
+    while (st == NM_OK && p != NULL) {
+        char *q = strchr(p, '"');
+        char *close = strchr(p, '}');
+        if (q == NULL || (close != NULL && close < q))
+            break;
+        char *e = strchr(q + 1, '"');
+        char *colon = e ? strchr(e, ':') : NULL;
+        if (colon == NULL) {
+            st = nm__fail(sim, NM_ERR_USAGE, "'%s': cannot read the params object", path);
+            break;
+        }
+        *e = '\0';
+        char *end;
+        double v = strtod(colon + 1, &end);
+        if (end == colon + 1) {
+            st = nm__fail(sim, NM_ERR_USAGE, "'%s': the value of %s is not a number", path, q + 1);
+            break;
+        }
+        st = nm_sim_set(sim, q + 1, v);
+        p = end;
+    }
+    free(text);
+    return st;
+}
+
 nm_status nm_sim_start_at_rest(nm_sim *sim, int on)
 {
     if (sim == NULL)

@@ -32,12 +32,12 @@ def summary(name):
 
 res = {}
 
-# A: 10 s at 1 kHz (paced x4), to nm-monitor and lcm-logger.
+# A: 10 s at 1 kHz, paced at real time, to nm-monitor and lcm-logger.
 logger = subprocess.Popen(["lcm-logger", f"--lcm-url={URL}", "-f", str(out / "a.lcmlog")],
                           stdout=subprocess.DEVNULL)
 mon = monitor("nm.he2001_single", "mon_a")
 time.sleep(1.5)
-sim = subprocess.run([str(HE), "--t-end", "10", "--sample", "1ms", "--realtime", "4", "--lcm", URL,
+sim = subprocess.run([str(HE), "--t-end", "10", "--sample", "1ms", "--realtime", "--lcm", URL,
                       "--out", str(out / "a.csv")], capture_output=True, text=True, timeout=60)
 assert sim.returncode == 0, sim.stderr
 mon.wait(timeout=60)

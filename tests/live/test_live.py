@@ -161,7 +161,7 @@ def test_udpm_session_in_a_private_network_namespace(tmp_path):
                        timeout=180, env={**os.environ, "NM_BUILD_DIR": str(BUILD)})
     assert r.returncode == 0, r.stdout + r.stderr
     res = json.loads((tmp_path / "result.json").read_text())
-    # 1: 10 s at 1 kHz, paced x4, no gaps at the monitor; its values are the CSV's
+    # 1: 10 s at 1 kHz at real time, no gaps at the monitor or the logger; values as in the CSV
     assert res["a"]["monitor"]["frames"] == 10001, res["a"]
     assert res["a"]["monitor"]["dropped"] == 0 and res["a"]["monitor"]["gaps"] == 0
     assert res["a"]["equal_to_csv"]

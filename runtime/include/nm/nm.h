@@ -102,6 +102,36 @@ typedef struct nm_experiment {
     const int *record;       /* indices into nm_model.signals */
 } nm_experiment;
 
+/** What an optimise block minimises. */
+typedef enum nm_objective {
+    NM_OBJ_MRE = 0,          /* max real part of the eigenvalues at equilibrium (Padé) */
+    NM_OBJ_INTEGRAL = 1,     /* integral of a signal over an experiment (trapezoid on samples) */
+    NM_OBJ_MAX = 2,          /* its largest value */
+    NM_OBJ_FINAL = 3,        /* its value at the end */
+    NM_OBJ_FIT = 4           /* sum of squared differences to recorded data */
+} nm_objective;
+
+/** An optimise block of the model. */
+typedef struct nm_optimisation {
+    const char *name;
+    int n_vary;
+    const int *vary;         /* param indices */
+    const double *lo, *hi;   /* their bounds (SI) */
+    nm_objective objective;
+    int experiment;          /* index into experiments; -1 for mre */
+    int signal;              /* the signal integrated, maximised, ... or fitted; -1 for mre */
+    int n_data;
+    const double *data_t, *data_v; /* fit: the recorded data */
+    int pade_order;          /* delays in the linear analysis */
+    const char *algorithm;   /* "global", "local" or an NLopt name */
+    int maxeval;
+    double maxtime;          /* s of wall time, 0: none */
+    unsigned seed;
+    int starts;              /* independent random starts */
+    int has_constraint;
+    double constraint;       /* subject to mre < constraint */
+} nm_optimisation;
+
 /**
  * What the generated equations see besides t and x: the parameter values,
  * which experiment's input bindings are active, and the start of the current
@@ -168,6 +198,9 @@ typedef struct nm_model {
     double (*delay_source)(const nm_eval *ev, int i, double t, const double *x);
     /** Delay i's history: its value at a time t < 0 (only if has_history). */
     double (*delay_history)(const nm_eval *ev, int i, double t);
+
+    int n_optimisation;
+    const nm_optimisation *optimisations;
 } nm_model;
 
 /* ----------------------------------------------- stimuli (for generated code) */
@@ -343,6 +376,15 @@ nm_status nm_frequency_response(const nm_linear *lin, int in, int out, double f_
 nm_status nm_static_stiffness(nm_sim *sim, const nm_linear *lin, const int *positions, int np,
                               const unsigned char *clamp, double delta, const int *outputs, int no,
                               double *K);
+/**
+ * Run the model's optimise block `name` with NLopt; the result (per start
+ * and best, params included) goes to out as JSON, which --params reads
+ * back; progress to log (may be NULL). The simulation is left at the best
+ * params. A failed evaluation counts as a large penalty.
+ */
+nm_status nm_optimise(nm_sim *sim, const char *name, FILE *out, FILE *log);
+/** Set the params of the "params" object of a JSON file (as nm_optimise writes). */
+nm_status nm_sim_load_params(nm_sim *sim, const char *path);
 /** --start equilibrium: runs begin at the equilibrium, delays' histories filled with it. */
 nm_status nm_sim_start_at_rest(nm_sim *sim, int on);
 

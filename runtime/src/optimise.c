@@ -1,0 +1,354 @@
+/*
+ * Optimisation of params with NLopt: an optimise block's objective (the MRE
+ * of the Padé-linearised model at its equilibrium, or a functional of an
+ * experiment's run, or a least-squares fit to recorded data) minimised over
+ * the varied params within their bounds, from several independent random
+ * starts. An evaluation that fails (no equilibrium, a solver failure) counts
+ * as a large penalty and the search goes on.
+ */
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include <nlopt.h>
+
+#include "nm_internal.h"
+
+/* The objective of a failed evaluation. */
+#define NM_PENALTY 1e10
+
+typedef struct opt_run {
+    nm_sim *sim;
+    const nm_optimisation *o;
+    FILE *log;
+    long evals, failures;
+    double best, t0, last_report;
+    int start, starts;
+    /* functional objectives: what the sink accumulates */
+    double acc, t_prev, v_prev;
+    long rows;
+    double *fit_t, *fit_v;
+    long fit_n, fit_cap;
+} opt_run;
+
+static double wall(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* splitmix64: reproducible start points from the seed, independent of NLopt. */
+static double uniform(uint64_t *s)
+{
+    uint64_t z = (*s += 0x9E3779B97F4A7C15ull);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    z ^= z >> 31;
+    return (double)(z >> 11) * (1.0 / 9007199254740992.0);
+}
+
+/* ---------------------------------------------------------- the sink */
+
+static nm_status acc_begin(void *ctx, int n, const char *const *names, const char *const *units)
+{
+    opt_run *r = ctx;
+    (void)n, (void)names, (void)units;
+    r->acc = r->o->objective == NM_OBJ_MAX ? -HUGE_VAL : 0.0;
+    r->rows = 0;
+    r->fit_n = 0;
+    return NM_OK;
+}
+
+static nm_status acc_row(void *ctx, double t, const double *v)
+{
+    opt_run *r = ctx;
+    double y = v[0];
+    switch (r->o->objective) {
+    case NM_OBJ_INTEGRAL:
+        if (r->rows > 0)
+            r->acc += 0.5 * (y + r->v_prev) * (t - r->t_prev);
+        break;
+    case NM_OBJ_MAX:
+        if (y > r->acc)
+            r->acc = y;
+        break;
+    case NM_OBJ_FINAL:
+        r->acc = y;
+        break;
+    case NM_OBJ_FIT:
+        if (r->fit_n == r->fit_cap) {
+            long cap = r->fit_cap ? 2 * r->fit_cap : 1024;
+            double *a = realloc(r->fit_t, (size_t)cap * sizeof *a);
+            if (a == NULL)
+                return NM_ERR_MEMORY;
+            r->fit_t = a;
+            double *b = realloc(r->fit_v, (size_t)cap * sizeof *b);
+            if (b == NULL)
+                return NM_ERR_MEMORY;
+            r->fit_v = b;
+            r->fit_cap = cap;
+        }
+        r->fit_t[r->fit_n] = t;
+        r->fit_v[r->fit_n++] = y;
+        break;
+    default:
+        break;
+    }
+    r->t_prev = t;
+    r->v_prev = y;
+    r->rows++;
+    return isfinite(y) ? NM_OK : NM_ERR_SOLVER;
+}
+
+static nm_status acc_end(void *ctx)
+{
+    (void)ctx;
+    return NM_OK;
+}
+
+/* Sum of squared differences of the run to the data, the run interpolated
+ * linearly at the data's times (within the run). */
+static double fit_error(const opt_run *r)
+{
+    const nm_optimisation *o = r->o;
+    double sse = 0.0;
+    long j = 0;
+    for (int k = 0; k < o->n_data; k++) {
+        double t = o->data_t[k];
+        while (j + 1 < r->fit_n && r->fit_t[j + 1] < t)
+            j++;
+        if (r->fit_n == 0 || t < r->fit_t[0] || t > r->fit_t[r->fit_n - 1])
+            return NM_PENALTY; /* the run does not cover the data */
+        double y;
+        if (j + 1 < r->fit_n && r->fit_t[j + 1] > r->fit_t[j]) {
+            double w = (t - r->fit_t[j]) / (r->fit_t[j + 1] - r->fit_t[j]);
+            y = r->fit_v[j] + w * (r->fit_v[j + 1] - r->fit_v[j]);
+        } else {
+            y = r->fit_v[j];
+        }
+        sse += (y - o->data_v[k]) * (y - o->data_v[k]);
+    }
+    return sse;
+}
+
+/* ---------------------------------------------------------- objectives */
+
+static double mre_at(opt_run *r)
+{
+    nm_sim *sim = r->sim;
+    nm_linear *lin = NULL;
+    if (nm_linearise(sim, NULL, 0, NULL, 0, &lin) != NM_OK)
+        return NAN;
+    int n = lin->n;
+    double *re = malloc(((size_t)n + 1) * sizeof *re), *im = malloc(((size_t)n + 1) * sizeof *im);
+    double mre = NAN;
+    if (re && im && nm_eigen(lin, re, im, NULL) == NM_OK) {
+        mre = -HUGE_VAL;
+        for (int k = 0; k < n; k++)
+            if (re[k] > mre)
+                mre = re[k];
+    }
+    free(re);
+    free(im);
+    nm_linear_free(lin);
+    return mre;
+}
+
+static double objective_at(opt_run *r, const double *x)
+{
+    nm_sim *sim = r->sim;
+    const nm_optimisation *o = r->o;
+    for (int j = 0; j < o->n_vary; j++)
+        if (nm_sim_set(sim, sim->model->params[o->vary[j]].name, x[j]) != NM_OK)
+            return NAN;
+    if (o->objective == NM_OBJ_MRE)
+        return mre_at(r);
+    nm_sink sink = {r, acc_begin, acc_row, acc_end};
+    if (nm_sim_run(sim, &sink) != NM_OK)
+        return NAN;
+    return o->objective == NM_OBJ_FIT ? fit_error(r) : r->acc;
+}
+
+static void report(opt_run *r, int force)
+{
+    double now = wall();
+    if (r->log == NULL || (!force && now - r->last_report < 2.0))
+        return;
+    r->last_report = now;
+    fprintf(r->log, "optimise %s: start %d/%d, %ld evaluations, best %.10g, %.1f s\n", r->o->name,
+            r->start + 1, r->starts, r->evals, r->best, now - r->t0);
+    fflush(r->log);
+}
+
+static double nlopt_objective(unsigned n, const double *x, double *grad, void *data)
+{
+    opt_run *r = data;
+    (void)n, (void)grad;
+    double f = objective_at(r, x);
+    r->evals++;
+    if (!isfinite(f)) {
+        if (r->log != NULL && r->failures < 5)
+            fprintf(r->log, "optimise %s: evaluation %ld failed (%s); counted as %g\n",
+                    r->o->name, r->evals, nm_sim_error(r->sim)[0] ? nm_sim_error(r->sim) : "not finite",
+                    NM_PENALTY);
+        r->failures++;
+        f = NM_PENALTY;
+    }
+    if (f < r->best)
+        r->best = f;
+    report(r, 0);
+    return f;
+}
+
+static double nlopt_constraint(unsigned n, const double *x, double *grad, void *data)
+{
+    opt_run *r = data;
+    (void)n, (void)grad;
+    for (int j = 0; j < r->o->n_vary; j++)
+        nm_sim_set(r->sim, r->sim->model->params[r->o->vary[j]].name, x[j]);
+    double mre = mre_at(r);
+    return isfinite(mre) ? mre - r->o->constraint : NM_PENALTY;
+}
+
+/* ------------------------------------------------------------ driver */
+
+static nm_status run_phase(opt_run *r, nlopt_algorithm alg, int maxeval, double *x, double *f,
+                           nlopt_result *res)
+{
+    const nm_optimisation *o = r->o;
+    nlopt_opt opt = nlopt_create(alg, (unsigned)o->n_vary);
+    if (opt == NULL)
+        return nm__fail(r->sim, NM_ERR_MEMORY, "nlopt_create failed");
+    nlopt_set_lower_bounds(opt, o->lo);
+    nlopt_set_upper_bounds(opt, o->hi);
+    nlopt_set_min_objective(opt, nlopt_objective, r);
+    nlopt_set_maxeval(opt, maxeval);
+    nlopt_set_xtol_rel(opt, 1e-12);
+    if (o->maxtime > 0)
+        nlopt_set_maxtime(opt, o->maxtime);
+    nm_status st = NM_OK;
+    if (o->has_constraint
+        && nlopt_add_inequality_constraint(opt, nlopt_constraint, r, 1e-9) != NLOPT_SUCCESS)
+        st = nm__fail(r->sim, NM_ERR_USAGE, "optimise %s: NLopt's %s does not take constraints; "
+                      "use an algorithm that does, such as LN_COBYLA or GN_ISRES", o->name,
+                      nlopt_algorithm_name(alg));
+    if (st == NM_OK) {
+        *res = nlopt_optimize(opt, x, f);
+        if (*res < 0 && *res != NLOPT_ROUNDOFF_LIMITED && *res != NLOPT_FORCED_STOP)
+            st = nm__fail(r->sim, NM_ERR_SOLVER, "optimise %s: NLopt stopped with %s", o->name,
+                          nlopt_result_to_string(*res));
+    }
+    nlopt_destroy(opt);
+    return st;
+}
+
+static void json_params(FILE *out, const nm_model *m, const nm_optimisation *o, const double *x)
+{
+    fprintf(out, "{");
+    for (int j = 0; j < o->n_vary; j++)
+        fprintf(out, "%s\"%s\": %.17g", j ? ", " : "", m->params[o->vary[j]].name, x[j]);
+    fprintf(out, "}");
+}
+
+nm_status nm_optimise(nm_sim *sim, const char *name, FILE *out, FILE *log)
+{
+    const nm_model *m = sim->model;
+    const nm_optimisation *o = NULL;
+    for (int i = 0; i < m->n_optimisation; i++)
+        if (strcmp(m->optimisations[i].name, name) == 0)
+            o = &m->optimisations[i];
+    if (o == NULL) {
+        if (m->n_optimisation == 0)
+            return nm__fail(sim, NM_ERR_NAME, "unknown optimisation '%s': the model has none", name);
+        return nm__fail(sim, NM_ERR_NAME, "unknown optimisation '%s' (the model has '%s'%s)", name,
+                        m->optimisations[0].name, m->n_optimisation > 1 ? ", ..." : "");
+    }
+    int global = strcmp(o->algorithm, "global") == 0, local = strcmp(o->algorithm, "local") == 0;
+    nlopt_algorithm alg = global ? NLOPT_GN_CRS2_LM : local ? NLOPT_LN_SBPLX
+                                                            : nlopt_algorithm_from_string(o->algorithm);
+    if ((int)alg < 0)
+        return nm__fail(sim, NM_ERR_USAGE, "optimise %s: NLopt has no algorithm '%s'", o->name,
+                        o->algorithm);
+    if (o->objective != NM_OBJ_MRE && o->experiment >= 0) {
+        nm_status st = nm_sim_select(sim, m->experiments[o->experiment].name);
+        if (st == NM_OK)
+            st = nm_sim_record(sim, m->signals[o->signal].name);
+        if (st != NM_OK)
+            return st;
+    }
+    nm_delay_mode mode = sim->delay_mode;
+    int order = sim->pade_order;
+    if (o->objective == NM_OBJ_MRE || o->has_constraint)
+        nm_sim_set_delays(sim, NM_DELAY_PADE, o->pade_order);
+
+    opt_run r = {0};
+    r.sim = sim, r.o = o, r.log = log, r.t0 = wall(), r.starts = o->starts > 0 ? o->starts : 1;
+    int n = o->n_vary;
+    double *x = malloc(((size_t)n + 1) * sizeof *x), *best_x = malloc(((size_t)n + 1) * sizeof *best_x);
+    double best = HUGE_VAL;
+    nlopt_result best_res = NLOPT_SUCCESS;
+    nm_status st = (x && best_x) ? NM_OK : nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    fprintf(out, "{\n  \"model\": \"%s\",\n  \"optimisation\": \"%s\",\n  \"algorithm\": \"%s\",\n",
+            m->name, o->name, global ? "GN_CRS2_LM + LN_SBPLX" : nlopt_algorithm_name(alg));
+    fprintf(out, "  \"starts\": [");
+    for (int k = 0; st == NM_OK && k < r.starts; k++) {
+        r.start = k;
+        r.best = HUGE_VAL;
+        long evals0 = r.evals;
+        uint64_t rng = (uint64_t)o->seed * 0x100000001B3ull + (uint64_t)k;
+        for (int j = 0; j < n; j++)
+            x[j] = o->lo[j] + uniform(&rng) * (o->hi[j] - o->lo[j]);
+        nlopt_srand((unsigned long)o->seed + (unsigned long)k); /* reproducible stochastic search */
+        double f = HUGE_VAL;
+        nlopt_result res = NLOPT_SUCCESS;
+        st = run_phase(&r, alg, o->maxeval, x, &f, &res);
+        if (st == NM_OK && global) /* a local polish: CRS2 finds the basin, Sbplx the floor */
+            st = run_phase(&r, NLOPT_LN_SBPLX, o->maxeval / 4 + 50, x, &f, &res);
+        if (st != NM_OK)
+            break;
+        report(&r, 1);
+        fprintf(out, "%s\n    {\"start\": %d, \"objective\": %.17g, \"evaluations\": %ld, "
+                "\"result\": \"%s\", \"params\": ", k ? "," : "", k + 1, f, r.evals - evals0,
+                nlopt_result_to_string(res));
+        json_params(out, m, o, x);
+        fprintf(out, "}");
+        if (f < best) {
+            best = f;
+            best_res = res;
+            memcpy(best_x, x, (size_t)n * sizeof *x);
+        }
+    }
+    fprintf(out, "\n  ]");
+    double constraint_value = NAN;
+    if (st == NM_OK) {
+        for (int j = 0; j < n; j++) /* leave the simulation at the best params */
+            nm_sim_set(sim, m->params[o->vary[j]].name, best_x[j]);
+        if (o->has_constraint)
+            constraint_value = mre_at(&r);
+        static const char *const kinds[] = {"mre", "integral", "max", "final", "fit"};
+        fprintf(out, ",\n  \"objective\": \"%s\",\n  \"best\": %.17g,\n  \"result\": \"%s\",\n"
+                "  \"evaluations\": %ld,\n  \"failed_evaluations\": %ld,\n  \"seconds\": %.3f,\n"
+                "  \"params\": ", kinds[o->objective], best, nlopt_result_to_string(best_res),
+                r.evals, r.failures, wall() - r.t0);
+        json_params(out, m, o, best_x);
+        fprintf(out, "\n}\n");
+    } else {
+        fprintf(out, "\n}\n");
+    }
+    fflush(out);
+    free(x);
+    free(best_x);
+    free(r.fit_t);
+    free(r.fit_v);
+    nm_sim_set_delays(sim, mode, order);
+    if (st == NM_OK && o->has_constraint && !(constraint_value < o->constraint))
+        st = nm__fail(sim, NM_ERR_SOLVER, "optimise %s: the constraint mre < %g cannot be met: "
+                      "the best point found has mre %.6g", o->name, o->constraint, constraint_value);
+    if (st == NM_OK && best >= NM_PENALTY)
+        st = nm__fail(sim, NM_ERR_SOLVER, "optimise %s: every evaluation failed (%s)", o->name,
+                      nm_sim_error(sim));
+    return st;
+}
