@@ -198,6 +198,7 @@ _ENV = jinja2.Environment(loader=jinja2.FileSystemLoader(str(Path(__file__).pare
                           undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
                           trim_blocks=False, lstrip_blocks=False, autoescape=False)
 _ENV.filters["c_str"] = c_string
+_ENV.filters["c_num"] = c_number
 
 
 def emit_c(ir: IRModel) -> str:

@@ -251,6 +251,39 @@ CASES = [
      let y = s + 1
      """,
      "m.nm:2:9: error: unknown name 's'"),
+    ("vary that matches nothing",
+     """
+     model m
+     param Kp = 1 in [0, 2]
+     optimise o {
+       vary Kq_*
+       minimise mre
+     }
+     """,
+     "m.nm:4:8: error: vary 'Kq_*' matches no param"),
+    ("varied param without bounds",
+     """
+     model m
+     param Kp = 1
+     optimise o {
+       vary Kp
+       minimise mre
+     }
+     """,
+     "m.nm:4:8: error: param 'Kp' has no bounds; declare them (param Kp = ... in [lo, hi]) or give them here (vary Kp in [lo, hi])"),
+    ("objective over an unknown experiment",
+     """
+     model m
+     param Kp = 1 in [0, 2]
+     state x = 0
+     x' = -Kp * x / 1 s
+     experiment run { duration 1 s }
+     optimise o {
+       vary Kp
+       minimise integral(x^2) over rnu
+     }
+     """,
+     "m.nm:8:31: error: unknown experiment 'rnu' (did you mean 'run'?)"),
     ("if branches in different units",
      """
      model m
