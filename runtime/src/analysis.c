@@ -567,13 +567,33 @@ nm_status nm__linearise_pade(nm_sim *sim, nm_linear *lin)
             double *v = &pt.u[lin->inputs[j]];
             fd_column(&t, v, step_for(*v, 1e-3), n, B, m_in, D, m_in, j, work);
         }
+        /* A zero delay's filter states do nothing (z' = 0): leave them out, or
+         * they would show as zero eigenvalues. Compress in place. */
+        const double *T = nm__delays_times(pt.L);
+        int N = sim->pade_order, keep = 0;
+        int *idx = malloc(((size_t)n + 1) * sizeof *idx);
+        if (idx == NULL)
+            st = nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+        for (int j = 0; idx && j < n; j++)
+            if (j < m->n_state || T[(j - m->n_state) / N] > 0.0)
+                idx[keep++] = j;
+        for (int i = 0; idx && i < keep; i++) {
+            for (int j = 0; j < keep; j++)
+                A[(size_t)i * (size_t)keep + (size_t)j] = A[(size_t)idx[i] * (size_t)n + (size_t)idx[j]];
+            for (int j = 0; j < m_in; j++)
+                B[(size_t)i * (size_t)m_in + (size_t)j] = B[(size_t)idx[i] * (size_t)m_in + (size_t)j];
+        }
+        for (int k = 0; idx && k < p; k++)
+            for (int j = 0; j < keep; j++)
+                C[(size_t)k * (size_t)keep + (size_t)j] = C[(size_t)k * (size_t)n + (size_t)idx[j]];
+        free(idx);
         free(lin->A);
         free(lin->B);
         free(lin->C);
         free(lin->D);
         lin->A = A, lin->B = B, lin->C = C, lin->D = D;
         A = B = C = D = NULL;
-        lin->n = n;
+        lin->n = keep;
         lin->pade_order = sim->pade_order;
     }
     point_free(&pt);

@@ -255,11 +255,29 @@ static void json_params(FILE *out, const nm_model *m, const nm_optimisation *o, 
 
 nm_status nm_optimise(nm_sim *sim, const char *name, FILE *out, FILE *log)
 {
+    return nm_optimise_with(sim, name, 0, 0, -1, out, log);
+}
+
+nm_status nm_optimise_with(nm_sim *sim, const char *name, int maxeval, int starts, long seed,
+                           FILE *out, FILE *log)
+{
     const nm_model *m = sim->model;
-    const nm_optimisation *o = NULL;
+    const nm_optimisation *found = NULL;
     for (int i = 0; i < m->n_optimisation; i++)
         if (strcmp(m->optimisations[i].name, name) == 0)
-            o = &m->optimisations[i];
+            found = &m->optimisations[i];
+    nm_optimisation block;
+    const nm_optimisation *o = NULL;
+    if (found != NULL) { /* the block as declared, with the caller's overrides */
+        block = *found;
+        if (maxeval > 0)
+            block.maxeval = maxeval;
+        if (starts > 0)
+            block.starts = starts;
+        if (seed >= 0)
+            block.seed = (unsigned)seed;
+        o = &block;
+    }
     if (o == NULL) {
         if (m->n_optimisation == 0)
             return nm__fail(sim, NM_ERR_NAME, "unknown optimisation '%s': the model has none", name);

@@ -103,3 +103,17 @@ def test_unknown_optimisation(double_root):
     r = run_sim(double_root, "optimise", "nope")
     assert r.code == 2
     assert r.stderr.strip() == "error: unknown optimisation 'nope' (the model has 'double_root', ...)"
+
+
+def test_stance_reproduces_the_seed_table3_pattern():
+    """shared/seeds/001: delayed negative feedback cannot stabilise
+    (MRE > 0), without the delay it clearly can. (A short search: one start,
+    400 evaluations; docs/optimisation.md has the full one.)"""
+    exe = BUILD / "models" / "stance"
+    short = ("--starts", "1", "--maxeval", "400")
+    negative = result(run_sim(exe, "optimise", "negative", *short))["best"]
+    any_sign = result(run_sim(exe, "optimise", "any_sign", *short))["best"]
+    no_delay = result(run_sim(exe, "optimise", "negative", "--set", "T=0", *short))["best"]
+    assert negative > 0.03
+    assert any_sign <= negative + 1e-3          # more freedom never hurts the optimum
+    assert no_delay < -0.5
