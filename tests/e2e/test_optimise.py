@@ -107,12 +107,13 @@ def test_unknown_optimisation(double_root):
 
 def test_stance_reproduces_the_seed_table3_pattern():
     """shared/seeds/001: delayed negative feedback cannot stabilise
-    (MRE > 0), without the delay it clearly can. (A short search: one start,
-    400 evaluations; docs/optimisation.md has the full one.)"""
+    (MRE > 0), without the delay it clearly can. (Short searches, one start;
+    the sign-free one needs its full 1500 evaluations in a space 16 times
+    larger; docs/optimisation.md has the full runs.)"""
     exe = BUILD / "models" / "stance"
     short = ("--starts", "1", "--maxeval", "400")
     negative = result(run_sim(exe, "optimise", "negative", *short))["best"]
-    any_sign = result(run_sim(exe, "optimise", "any_sign", *short))["best"]
+    any_sign = result(run_sim(exe, "optimise", "any_sign", "--starts", "1"))["best"]
     no_delay = result(run_sim(exe, "optimise", "negative", "--set", "T=0", *short))["best"]
     assert negative > 0.03
     assert any_sign <= negative + 1e-3          # more freedom never hurts the optimum
