@@ -306,7 +306,7 @@ static int cmd_eig(nm_sim *sim, const an_args *a)
         printf("re,im,frequency_hz,damping_ratio\n");
         for (int k = 0; k < n; k++) {
             double mag = hypot(e[k].re, e[k].im);
-            printf("%.12g,%.12g,%.8g,%.8g\n", e[k].re, e[k].im, fabs(e[k].im) / (2 * M_PI),
+            printf("%.15g,%.15g,%.10g,%.10g\n", e[k].re, e[k].im, fabs(e[k].im) / (2 * M_PI),
                    mag > 0 ? -e[k].re / mag : 1.0);
         }
         /* the states that dominate the rightmost modes (amplitudes over state scales) */

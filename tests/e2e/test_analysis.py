@@ -39,7 +39,7 @@ def test_eigenvalues_of_a_given_A_are_exact(exe):
     A = np.array([[-1, 2, 0], [-3, -1.5, 0.5], [0.25, 0, -4]])
     want = sorted(np.linalg.eigvals(A), key=lambda z: (-z.real, -z.imag))
     got = eigenvalues(r)
-    assert np.max(np.abs(got - want)) < 1e-8 * np.max(np.abs(want))
+    assert np.max(np.abs(got - want)) < 1e-10 * np.max(np.abs(want))
     mre = float(r.stdout.splitlines()[0].split("MRE ")[1].split()[0])
     assert mre == pytest.approx(max(z.real for z in want), abs=1e-8)
 
