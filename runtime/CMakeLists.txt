@@ -40,6 +40,7 @@ add_library(nmrt STATIC
   src/delay.c
   src/analysis.c
   src/optimise.c
+  src/lapack.c
   src/cli_analysis.c
   src/csv.c
   src/cli.c
@@ -54,11 +55,12 @@ target_include_directories(nmrt PUBLIC
 target_compile_options(nmrt PRIVATE -Wall -Wextra -Werror)
 target_include_directories(nmrt PUBLIC $<BUILD_INTERFACE:${nm_lcm_c_dir}>)
 add_dependencies(nmrt nm_lcmtypes)
-find_library(NM_LAPACKE_LIBRARY lapacke REQUIRED)
+# LAPACKE is loaded at run time (lapack.c): linking it slows every start.
+find_path(NM_LAPACKE_INCLUDE lapacke.h REQUIRED)
 target_link_libraries(nmrt PUBLIC
   SUNDIALS::cvode_shared
   SUNDIALS::kinsol_shared
-  ${NM_LAPACKE_LIBRARY}
+  ${CMAKE_DL_LIBS}
   NLopt::nlopt
   SUNDIALS::nvecserial_shared
   SUNDIALS::sunlinsoldense_shared
@@ -81,11 +83,11 @@ if(NM_SANITIZE)
   set(_nmrt_sanitize "-fsanitize=address,undefined ")
 endif()
 file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/nmrt-link.txt CONTENT
-  "${_nmrt_sanitize}-I${CMAKE_CURRENT_SOURCE_DIR}/include $<TARGET_FILE:nmrt> -lsundials_cvode -lsundials_kinsol -lsundials_nvecserial -lsundials_sunlinsoldense -lsundials_sunmatrixdense -llapacke -lnlopt ${_nmrt_lcm} -lm\n")
+  "${_nmrt_sanitize}-I${CMAKE_CURRENT_SOURCE_DIR}/include $<TARGET_FILE:nmrt> -lsundials_cvode -lsundials_kinsol -lsundials_nvecserial -lsundials_sunlinsoldense -lsundials_sunmatrixdense -lnlopt ${_nmrt_lcm} -lm\n")
 
 # The same line for an installed libnmrt, written at install time so that
 # `cmake --install --prefix P` gets P; `nmc build` looks in <prefix>/share/nm.
-set(_nmrt_libs "-lsundials_cvode -lsundials_kinsol -lsundials_nvecserial -lsundials_sunlinsoldense -lsundials_sunmatrixdense -llapacke -lnlopt ${_nmrt_lcm} -lm")
+set(_nmrt_libs "-lsundials_cvode -lsundials_kinsol -lsundials_nvecserial -lsundials_sunlinsoldense -lsundials_sunmatrixdense -lnlopt ${_nmrt_lcm} -lm")
 install(CODE "
   file(WRITE \"\$ENV{DESTDIR}\${CMAKE_INSTALL_PREFIX}/share/nm/nmrt-link.txt\"
        \"${_nmrt_sanitize}-I\${CMAKE_INSTALL_PREFIX}/${CMAKE_INSTALL_INCLUDEDIR} \${CMAKE_INSTALL_PREFIX}/${CMAKE_INSTALL_LIBDIR}/$<TARGET_FILE_NAME:nmrt> ${_nmrt_libs}\\n\")

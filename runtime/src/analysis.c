@@ -19,7 +19,6 @@
 #include <string.h>
 
 #include <kinsol/kinsol.h>
-#include <lapacke.h>
 #include <nvector/nvector_serial.h>
 #include <sunlinsol/sunlinsol_dense.h>
 #include <sunmatrix/sunmatrix_dense.h>
@@ -329,6 +328,7 @@ void nm_linear_free(nm_linear *lin)
     free(lin->y);
     free(lin->inputs);
     free(lin->outputs);
+    nm__lapack_close(lin->lapack);
     free(lin);
 }
 
@@ -420,6 +420,11 @@ nm_status nm_linearise(nm_sim *sim, const int *inputs, int m_in, const int *outp
     }
     memcpy(lin->inputs, inputs, (size_t)m_in * sizeof *inputs);
     memcpy(lin->outputs, outputs, (size_t)p * sizeof *outputs);
+    char err[256];
+    if ((lin->lapack = nm__lapack_open(err, sizeof err)) == NULL) {
+        nm_linear_free(lin);
+        return nm__fail(sim, NM_ERR_IO, "%s", err);
+    }
 
     nm_status st = nm_equilibrium(sim, lin->x, &lin->residual);
     nm_point pt;
@@ -622,7 +627,7 @@ nm_status nm_eigen(const nm_linear *lin, double *re, double *im, double *vr)
         return NM_ERR_MEMORY;
     }
     memcpy(a, lin->A, (size_t)n * (size_t)n * sizeof *a);
-    lapack_int info = LAPACKE_dgeev(LAPACK_ROW_MAJOR, 'N', 'V', n, a, n, re, im, NULL, n, v, n);
+    lapack_int info = nm__dgeev(lin->lapack, n, a, re, im, v);
     free(a);
     if (vr == NULL)
         free(v);
@@ -668,8 +673,8 @@ static nm_status delayed_map(const nm_linear *lin, double w, double complex *dma
         for (int j = 0; j < m; j++)
             dmap[(size_t)i * (size_t)cols + (size_t)(n + j)] = e * lin->Su[(size_t)i * (size_t)m + (size_t)j];
     }
-    lapack_int info = LAPACKE_zgesv(LAPACK_ROW_MAJOR, nd, cols, (lapack_complex_double *)M, nd, ipiv,
-                                    (lapack_complex_double *)dmap, cols);
+    lapack_int info = nm__zgesv(lin->lapack, nd, cols, (lapack_complex_double *)M, ipiv,
+                                (lapack_complex_double *)dmap);
     free(M);
     free(ipiv);
     return info == 0 ? NM_OK : NM_ERR_SOLVER;
@@ -713,8 +718,8 @@ nm_status nm_frequency_response(const nm_linear *lin, int in, int out, double f_
                     K[(size_t)i * (size_t)n + (size_t)j] = (i == j);
                 rhs[i] = 0.0;
             }
-        if (n > 0 && LAPACKE_zgesv(LAPACK_ROW_MAJOR, n, 1, (lapack_complex_double *)K, n, ipiv,
-                                   (lapack_complex_double *)rhs, 1) != 0)
+        if (n > 0 && nm__zgesv(lin->lapack, n, 1, (lapack_complex_double *)K, ipiv,
+                               (lapack_complex_double *)rhs) != 0)
             st = NM_ERR_SOLVER;
     }
     if (st == NM_OK) {
@@ -755,7 +760,7 @@ nm_status nm_linear_dc(const nm_linear *lin, double *A, double *C)
             for (int j = 0; j < nd; j++)
                 M[(size_t)i * (size_t)nd + (size_t)j] = (i == j) - lin->Sd[(size_t)i * (size_t)nd + (size_t)j];
         memcpy(X, lin->S, (size_t)nd * (size_t)n * sizeof *X);
-        if (LAPACKE_dgesv(LAPACK_ROW_MAJOR, nd, n, M, nd, ipiv, X, n) != 0)
+        if (nm__dgesv(lin->lapack, nd, n, M, ipiv, X) != 0)
             st = NM_ERR_SOLVER;
     }
     for (int i = 0; st == NM_OK && i < n; i++)

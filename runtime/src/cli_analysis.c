@@ -6,10 +6,10 @@
  */
 #include <complex.h>
 #include <math.h>
+#include <stdarg.h>
 #include <stdlib.h>
 #include <string.h>
 
-#include <lapacke.h>
 
 #include "nm_internal.h"
 
@@ -26,11 +26,17 @@ typedef struct an_args {
     int n_rest;
 } an_args;
 
-static int fail(int code, const char *fmt, const char *a, const char *b)
+#if defined(__GNUC__)
+__attribute__((format(printf, 2, 3)))
+#endif
+static int fail(int code, const char *fmt, ...)
 {
+    va_list ap;
+    va_start(ap, fmt);
     fputs("error: ", stderr);
-    fprintf(stderr, fmt, a, b);
+    vfprintf(stderr, fmt, ap);
     fputc('\n', stderr);
+    va_end(ap);
     return code;
 }
 
@@ -50,7 +56,7 @@ static int split_args(int argc, char **argv, an_args *a)
                 k = j;
         if (k < 0 && arg[0] != '-') {
             if (a->n_pos >= 2)
-                return fail(2, "unexpected argument '%s' (see --help)%s", arg, "");
+                return fail(2, "unexpected argument '%s' (see --help)", arg);
             a->pos[a->n_pos++] = arg;
             continue;
         }
@@ -63,7 +69,7 @@ static int split_args(int argc, char **argv, an_args *a)
         }
         const char *value = eq ? eq + 1 : (i + 1 < argc ? argv[++i] : NULL);
         if (value == NULL)
-            return fail(2, "option '%s' needs a value%s", own[k], "");
+            return fail(2, "option '%s' needs a value", own[k]);
         const char **slot[] = {&a->inputs, &a->outputs, &a->format, &a->position, &a->torque,
                                &a->freq, &a->delta, &a->maxeval, &a->starts, &a->seed};
         *slot[k] = value;
@@ -77,10 +83,10 @@ static int names_to_indices(const nm_model *m, const char *list, int is_input, i
     *n = 0;
     *out = malloc((strlen(list) + 1) * sizeof **out);
     if (*out == NULL)
-        return fail(1, "out of memory%s%s", "", "");
+        return fail(1, "out of memory");
     char *copy = malloc(strlen(list) + 1);
     if (copy == NULL)
-        return fail(1, "out of memory%s%s", "", "");
+        return fail(1, "out of memory");
     strcpy(copy, list);
     for (char *tok = strtok(copy, ","); tok != NULL; tok = strtok(NULL, ",")) {
         int idx = nm__signal_index(m, tok);
@@ -114,7 +120,7 @@ static int cmd_equilibrium(nm_sim *sim)
     /* the equilibrium, and the declared outputs there (through a linear model
      * of no inputs, which holds both) */
     if (nm_linearise(sim, NULL, 0, m->outputs, m->n_output, &lin) != NM_OK)
-        return fail(1, "%s%s", nm_sim_error(sim), "");
+        return fail(1, "%s", nm_sim_error(sim));
     printf("# equilibrium of %s%s%s, inputs held at their t = 0 values: residual %.3g 1/s\n",
            m->name, sim->experiment >= 0 ? ", experiment " : "",
            sim->experiment >= 0 ? m->experiments[sim->experiment].name : "", lin->residual);
@@ -195,9 +201,9 @@ static int linear_model(nm_sim *sim, const an_args *a, nm_linear **lin)
             out[no++] = m->outputs[i];
     }
     if (rc == 0 && (in == NULL || out == NULL))
-        rc = fail(1, "out of memory%s%s", "", "");
+        rc = fail(1, "out of memory");
     if (rc == 0 && nm_linearise(sim, in, ni, out, no, lin) != NM_OK)
-        rc = fail(1, "%s%s", nm_sim_error(sim), "");
+        rc = fail(1, "%s", nm_sim_error(sim));
     free(in);
     free(out);
     return rc;
@@ -213,7 +219,7 @@ static int cmd_linearise(nm_sim *sim, const an_args *a)
     int csv = a->format != NULL && strcmp(a->format, "csv") == 0;
     if (a->format != NULL && !csv && strcmp(a->format, "json") != 0) {
         nm_linear_free(lin);
-        return fail(2, "--format: expected json or csv, got '%s'%s", a->format, "");
+        return fail(2, "--format: expected json or csv, got '%s'", a->format);
     }
     int exact = lin->nd > 0 && lin->pade_order == 0;
     if (csv) {
@@ -272,7 +278,7 @@ static int cmd_eig(nm_sim *sim, const an_args *a)
     const nm_model *m = sim->model;
     if (m->n_delay > 0 && sim->delay_mode != NM_DELAY_PADE)
         return fail(2, "eig: the model has delays; its eigenvalues need them in Padé form: "
-                    "add --delays pade:N (e.g. pade:5)%s%s", "", "");
+                    "add --delays pade:N (e.g. pade:5)");
     nm_linear *lin = NULL;
     an_args none = *a;
     none.inputs = none.outputs = NULL;
@@ -284,7 +290,7 @@ static int cmd_eig(nm_sim *sim, const an_args *a)
     double *vr = malloc(((size_t)n * (size_t)n + 1) * sizeof *vr);
     eig_entry *e = malloc(((size_t)n + 1) * sizeof *e);
     if (!re || !im || !vr || !e || nm_eigen(lin, re, im, vr) != NM_OK) {
-        rc = fail(1, "eig: LAPACKE_dgeev failed%s%s", "", "");
+        rc = fail(1, "eig: LAPACKE_dgeev failed");
     } else {
         for (int k = 0; k < n; k++)
             e[k] = (eig_entry){re[k], im[k], k};
@@ -367,11 +373,11 @@ static int cmd_bode(nm_sim *sim, an_args *a)
 {
     const nm_model *m = sim->model;
     if (a->n_pos != 2)
-        return fail(2, "bode needs an input and an output: bode IN OUT%s%s", "", "");
+        return fail(2, "bode needs an input and an output: bode IN OUT");
     double lo = 0.1, hi = 100.0;
     int nf = 200;
     if (a->freq != NULL && parse_range(a->freq, &lo, &hi, &nf) != 0)
-        return fail(2, "--f: expected LO:HI:N in Hz (0 < LO < HI, N >= 2), got '%s'%s", a->freq, "");
+        return fail(2, "--f: expected LO:HI:N in Hz (0 < LO < HI, N >= 2), got '%s'", a->freq);
     an_args sel = *a;
     sel.inputs = a->pos[0];
     sel.outputs = a->pos[1];
@@ -390,7 +396,7 @@ static int cmd_bode(nm_sim *sim, an_args *a)
         double f = lo * pow(hi / lo, (double)k / (nf - 1));
         double complex h;
         if (nm_frequency_response(lin, 0, 0, f, &h) != NM_OK) {
-            rc = fail(1, "bode: the linear system is singular at %s Hz%s", "this frequency", "");
+            rc = fail(1, "bode: the linear system is singular at %g Hz", f);
             break;
         }
         double ph = carg(h) * 180.0 / M_PI;
@@ -407,8 +413,7 @@ static int cmd_stiffness(nm_sim *sim, const an_args *a)
 {
     const nm_model *m = sim->model;
     if (a->position == NULL || a->torque == NULL)
-        return fail(2, "stiffness needs --position NAMES (states or inputs) and --torque NAMES%s%s",
-                    "", "");
+        return fail(2, "stiffness needs --position NAMES (states or inputs) and --torque NAMES");
     int *pos = NULL, *tq = NULL, np = 0, nt = 0;
     int rc = names_to_indices(m, a->position, 0, &pos, &np);
     if (rc == 0)
@@ -417,15 +422,15 @@ static int cmd_stiffness(nm_sim *sim, const an_args *a)
     for (int i = 0; rc == 0 && i < np; i++) {
         int is_in = pos[i] >= m->n_state && pos[i] < m->n_state + m->n_input;
         if (pos[i] >= m->n_state + m->n_input || is_in != inputs)
-            rc = fail(2, "stiffness: positions are all states or all inputs; '%s' is neither%s",
-                      m->signals[pos[i]].name, "");
+            rc = fail(2, "stiffness: positions are all states or all inputs; '%s' is neither",
+                      m->signals[pos[i]].name);
     }
     double delta = 1e-4;
     if (rc == 0 && a->delta != NULL) {
         double dim[NM_NDIM];
         char err[256];
         if (nm_parse_quantity(m, a->delta, &delta, dim, err, sizeof err) != NM_OK || !(delta != 0))
-            rc = fail(2, "--delta: %s%s", delta == 0 ? "must not be 0" : err, "");
+            rc = fail(2, "--delta: %s", delta == 0 ? "must not be 0" : err);
     }
     nm_linear *lin = NULL;
     double *K = NULL, *Kn = NULL;
@@ -435,12 +440,12 @@ static int cmd_stiffness(nm_sim *sim, const an_args *a)
         for (int i = 0; in && i < np; i++)
             in[i] = inputs ? pos[i] - m->n_state : 0;
         if (in == NULL || nm_linearise(sim, in, inputs ? np : 0, tq, nt, &lin) != NM_OK)
-            rc = fail(1, "%s%s", in ? nm_sim_error(sim) : "out of memory", "");
+            rc = fail(1, "%s", in ? nm_sim_error(sim) : "out of memory");
         free(in);
         K = calloc((size_t)nt * (size_t)np + 1, sizeof *K);
         Kn = calloc((size_t)nt * (size_t)np + 1, sizeof *Kn);
         if (rc == 0 && (K == NULL || Kn == NULL))
-            rc = fail(1, "out of memory%s%s", "", "");
+            rc = fail(1, "out of memory");
     }
     if (rc == 0 && inputs) {
         /* an imposed input: the DC gain, delays at e^0 */
@@ -449,7 +454,7 @@ static int cmd_stiffness(nm_sim *sim, const an_args *a)
                 double complex h;
                 if (nm_frequency_response(lin, j, i, 0.0, &h) != NM_OK)
                     rc = fail(1, "stiffness: the linear model is singular at DC (no static "
-                              "response)%s%s", "", "");
+                              "response)");
                 K[(size_t)i * (size_t)np + (size_t)j] = creal(h);
             }
     } else if (rc == 0) {
@@ -460,9 +465,9 @@ static int cmd_stiffness(nm_sim *sim, const an_args *a)
         unsigned char *clamped = calloc((size_t)n, 1);
         clamp = calloc((size_t)n + 1, 1);
         if (clamp == NULL)
-            rc = fail(1, "out of memory%s%s", "", "");
+            rc = fail(1, "out of memory");
         if (!A || !C || !clamped || nm_linear_dc(lin, A, C) != NM_OK)
-            rc = fail(1, "out of memory%s%s", "", "");
+            rc = fail(1, "out of memory");
         for (int k = 0; rc == 0 && k < n; k++) /* frozen states stay where they are */
             clamped[k] = (unsigned char)nm_linear_frozen(lin, k);
         for (int j = 0; rc == 0 && j < np; j++) {
@@ -486,17 +491,17 @@ static int cmd_stiffness(nm_sim *sim, const an_args *a)
         double *Amp = malloc(((size_t)nmu * (size_t)np + 1) * sizeof *Amp);
         lapack_int *ipiv = malloc(((size_t)nmu + 1) * sizeof *ipiv);
         if (rc == 0 && (!mu || !Amm || !Amp || !ipiv))
-            rc = fail(1, "out of memory%s%s", "", "");
+            rc = fail(1, "out of memory");
         for (int i = 0; rc == 0 && i < nmu; i++) {
             for (int j = 0; j < nmu; j++)
                 Amm[(size_t)i * (size_t)nmu + (size_t)j] = A[(size_t)mu[i] * (size_t)n + (size_t)mu[j]];
             for (int j = 0; j < np; j++)
                 Amp[(size_t)i * (size_t)np + (size_t)j] = A[(size_t)mu[i] * (size_t)n + (size_t)pos[j]];
         }
-        if (rc == 0 && nmu > 0 && LAPACKE_dgesv(LAPACK_ROW_MAJOR, nmu, np, Amm, nmu, ipiv, Amp, np) != 0)
+        if (rc == 0 && nmu > 0 && nm__dgesv(lin->lapack, nmu, np, Amm, ipiv, Amp) != 0)
             rc = fail(1, "stiffness: A_mu,mu is singular: with the positions clamped the other "
                       "states have no unique rest (is every state that is not a position or its "
-                      "velocity settled by the model?)%s%s", "", "");
+                      "velocity settled by the model?)");
         for (int i = 0; rc == 0 && i < nt; i++)
             for (int j = 0; j < np; j++) {
                 double k = C[(size_t)i * (size_t)n + (size_t)pos[j]];
@@ -513,7 +518,7 @@ static int cmd_stiffness(nm_sim *sim, const an_args *a)
         free(ipiv);
     }
     if (rc == 0 && nm_static_stiffness(sim, lin, pos, np, clamp, delta, tq, nt, Kn) != NM_OK)
-        rc = fail(1, "stiffness: clamping and settling the model failed: %s%s", nm_sim_error(sim), "");
+        rc = fail(1, "stiffness: clamping and settling the model failed: %s", nm_sim_error(sim));
     if (rc == 0) {
         printf("# low-frequency stiffness of %s at its equilibrium: d(torque)/d(position)%s;\n"
                "# 'linear' from the linear model, 'settled' by moving each position by %g (SI)\n"
@@ -544,7 +549,7 @@ static int cmd_stiffness(nm_sim *sim, const an_args *a)
 static int cmd_optimise(nm_sim *sim, const an_args *a)
 {
     if (a->n_pos != 1)
-        return fail(2, "optimise needs the name of an optimise block: optimise NAME%s%s", "", "");
+        return fail(2, "optimise needs the name of an optimise block: optimise NAME");
     long v[3] = {0, 0, -1};
     const char *text[3] = {a->maxeval, a->starts, a->seed}, *flag[3] = {"--maxeval", "--starts", "--seed"};
     for (int k = 0; k < 3; k++) {
@@ -558,7 +563,7 @@ static int cmd_optimise(nm_sim *sim, const an_args *a)
     nm_status st = nm_optimise_with(sim, a->pos[0], (int)v[0], (int)v[1], v[2], stdout, stderr);
     if (st == NM_OK)
         return 0;
-    return fail(st == NM_ERR_NAME || st == NM_ERR_USAGE ? 2 : 1, "%s%s", nm_sim_error(sim), "");
+    return fail(st == NM_ERR_NAME || st == NM_ERR_USAGE ? 2 : 1, "%s", nm_sim_error(sim));
 }
 
 int nm__analysis_main(nm_sim *sim, int argc, char **argv)
@@ -567,7 +572,7 @@ int nm__analysis_main(nm_sim *sim, int argc, char **argv)
     memset(&a, 0, sizeof a);
     a.rest = malloc(((size_t)argc + 1) * sizeof *a.rest);
     if (a.rest == NULL)
-        return fail(1, "out of memory%s%s", "", "");
+        return fail(1, "out of memory");
     int rc = split_args(argc, argv, &a);
     if (rc == 0)
         rc = nm__cli_configure(sim, a.n_rest, a.rest);
@@ -590,7 +595,7 @@ int nm__analysis_main(nm_sim *sim, int argc, char **argv)
             rc = cmd_optimise(sim, &a);
         else
             rc = fail(2, "unknown sub-command '%s' (equilibrium, linearise, eig, stiffness, bode, "
-                      "optimise; see --help)%s", cmd, "");
+                      "optimise; see --help)", cmd);
     }
     free(a.rest);
     return rc;

@@ -153,6 +153,18 @@ int nm__cli_configure(nm_sim *sim, int argc, char **argv);
 /* cli_analysis.c: run a sub-command (argv[0] is its name); the exit code. */
 int nm__analysis_main(nm_sim *sim, int argc, char **argv);
 
+/* lapack.c: LAPACKE loaded on first use (row-major wrappers). */
+#include <complex.h>
+#include <lapacke.h>
+typedef struct nm_lapack nm_lapack;
+nm_lapack *nm__lapack_open(char *err, size_t len);
+void nm__lapack_close(nm_lapack *L);
+lapack_int nm__dgeev(const nm_lapack *L, lapack_int n, double *a, double *re, double *im, double *vr);
+lapack_int nm__dgesv(const nm_lapack *L, lapack_int n, lapack_int nrhs, double *a, lapack_int *ipiv,
+                     double *b);
+lapack_int nm__zgesv(const nm_lapack *L, lapack_int n, lapack_int nrhs, lapack_complex_double *a,
+                     lapack_int *ipiv, lapack_complex_double *b);
+
 /* analysis.c: replace lin's matrices by the Padé-augmented system's. */
 nm_status nm__linearise_pade(nm_sim *sim, nm_linear *lin);
 

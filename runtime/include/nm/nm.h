@@ -339,6 +339,7 @@ typedef struct nm_linear {
     double *y;                  /* the outputs there (p) */
     int *inputs, *outputs;      /* model input indices, signal indices */
     double residual;            /* of the equilibrium (1/s, scaled) */
+    struct nm_lapack *lapack;   /* private: LAPACKE, loaded for the analyses */
 } nm_linear;
 
 /**
