@@ -43,6 +43,7 @@ add_library(nmrt STATIC
   src/lapack.c
   src/cli_analysis.c
   src/csv.c
+  src/npy.c
   src/cli.c
   src/lcm_sink.c
   src/lcm_cli.c

@@ -144,7 +144,8 @@ static void print_help(const nm_model *m)
           "  --atol A            absolute tolerance of the solver, SI (default 1e-9)\n"
           "  --record a,b,...    record these signals (default: the experiment's list,\n"
           "                      else the declared outputs, else every state)\n"
-          "  --out FILE          write the CSV to FILE ('-': standard output, the default)\n"
+          "  --out FILE          write the CSV to FILE ('-': standard output, the default);\n"
+          "                      FILE.npy: NumPy binary, one named field per signal (SI)\n"
           "  --delays MODE       exact (default: stored history, solver steps capped at the\n"
           "                      shortest delay) or pade:N (each delay an N-state Padé\n"
           "                      filter, N = 1..8)\n"
@@ -613,7 +614,9 @@ int nm_main(int argc, char **argv, const nm_model *model)
             goto done;
         }
     }
-    nm_sink sink = nm_csv_sink(out);
+    size_t out_len = cli.out != NULL ? strlen(cli.out) : 0;
+    int npy = out_len > 4 && strcmp(cli.out + out_len - 4, ".npy") == 0;
+    nm_sink sink = npy ? nm_npy_sink(out) : nm_csv_sink(out);
     nm_status st = NM_OK;
     if (nm__live_wanted(&cli.live)) { /* LCM, pacing: lcm_cli.c */
         if ((rc = nm__live_run(sim, &cli.live, &sink, cli.out != NULL, &st))) {

@@ -111,3 +111,17 @@ def test_csv_header_and_units(sim):
     assert names == ["t", "x", "v", "energy"]
     assert units == ["s", "m", "m/s", "N*m"]
     assert data.shape == (2001, 4)
+
+
+def test_npy_output_equals_the_csv(sim, tmp_path):
+    """--out FILE.npy: a structured array with one field per signal, the same
+    doubles as the CSV's %.17g text, bit for bit."""
+    out = tmp_path / "release.npy"
+    r = sim("oscillator", "--experiment", "release", "--out", str(out))
+    assert r.code == 0, r.stderr
+    data = np.load(out)
+    csv = sim("oscillator", "--experiment", "release")
+    names, _, table = csv.table()
+    assert list(data.dtype.names) == names
+    for i, name in enumerate(names):
+        np.testing.assert_array_equal(data[name], table[:, i])

@@ -276,6 +276,10 @@ typedef struct nm_sink {
  */
 nm_sink nm_csv_sink(FILE *f);
 
+/** A sink writing NumPy .npy (a structured array, one double field per
+ * signal, named as in the CSV header, SI) to f, which must be seekable. */
+nm_sink nm_npy_sink(FILE *f);
+
 /** A simulation of model; NULL only when out of memory. Params start at their defaults. */
 nm_sim *nm_sim_create(const nm_model *model);
 /** Frees everything the handle owns; NULL is allowed. */
