@@ -39,7 +39,6 @@ tools/bench/run.sh, which installs tools/bench/requirements.txt first.
 import argparse
 import bisect
 import datetime
-import io
 import json
 import math
 import os
@@ -344,14 +343,20 @@ def nm_cmd(exe, m, rtol, atol, sample=None):
             "--sample", repr(sample or m["sample"]), "--rtol", repr(rtol), "--atol", repr(atol)]
 
 
+NPY_OUT = Path(tempfile.mkdtemp(prefix="nm-bench-")) / "run.npy"
+
+
 def run_nm(exe, m, rtol, atol, sample=None):
-    cmd = nm_cmd(exe, m, rtol, atol, sample)
+    """One timed run. nm writes its samples as .npy (binary, as JiTCDDE hands
+    back arrays); reading the file back is not timed."""
+    cmd = nm_cmd(exe, m, rtol, atol, sample) + ["--out", str(NPY_OUT)]
     t0 = time.perf_counter()
-    p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     dt = time.perf_counter() - t0
     if p.returncode != 0:
         return dt, None, p.stderr.strip().splitlines()[-1] if p.stderr.strip() else "failed"
-    data = np.loadtxt(io.StringIO(p.stdout), delimiter=",", comments="#", skiprows=1, ndmin=2)
+    rec = np.load(NPY_OUT)
+    data = np.column_stack([rec[name] for name in rec.dtype.names])
     return dt, data, None
 
 
@@ -653,7 +658,7 @@ def markdown(res):
     L.append("**Method.** The same equations, histories, stimuli, output grid and tolerances "
              "(`rtol`, and `atol = rtol * 1e-3`, SI) for both tools. Each (model, tolerance, "
              "tool) is run repeatedly with the two tools interleaved; the best wall time is "
-             "kept. nm: the whole simulator process (start-up, integration, CSV through a pipe), "
+             "kept. nm: the whole simulator process (start-up, integration, its samples written as a .npy file), "
              "timed from Python; its one-off `nmc build` is listed separately, and so is an "
              "empty run (`--t-end 1e-6`), its fixed cost of starting a process. JiTCDDE: its "
              "integration loop in the benchmark's process (fresh past, `adjust_diff` at t = 0, "
