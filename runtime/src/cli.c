@@ -35,10 +35,7 @@ static const struct {
     {"--realtime", OPT_OPTIONAL}, {"--lcm-log", OPT_VALUE},
 };
 
-#if defined(__GNUC__)
-__attribute__((format(printf, 1, 2)))
-#endif
-static int usage_error(const char *fmt, ...)
+int nm__cli_error(int code, const char *fmt, ...)
 {
     va_list ap;
     va_start(ap, fmt);
@@ -46,8 +43,11 @@ static int usage_error(const char *fmt, ...)
     vfprintf(stderr, fmt, ap);
     fputc('\n', stderr);
     va_end(ap);
-    return 2;
+    return code;
 }
+
+/* A bad flag or value: exit status 2. */
+#define usage_error(...) nm__cli_error(2, __VA_ARGS__)
 
 /* Exit status for a status: 2 for what the user typed, 1 for a failed run. */
 static int exit_code(nm_status st)

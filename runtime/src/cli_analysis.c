@@ -6,7 +6,6 @@
  */
 #include <complex.h>
 #include <math.h>
-#include <stdarg.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -26,19 +25,7 @@ typedef struct an_args {
     int n_rest;
 } an_args;
 
-#if defined(__GNUC__)
-__attribute__((format(printf, 2, 3)))
-#endif
-static int fail(int code, const char *fmt, ...)
-{
-    va_list ap;
-    va_start(ap, fmt);
-    fputs("error: ", stderr);
-    vfprintf(stderr, fmt, ap);
-    fputc('\n', stderr);
-    va_end(ap);
-    return code;
-}
+#define fail nm__cli_error
 
 /* Split off the sub-command's own options; the rest are common flags. */
 static int split_args(int argc, char **argv, an_args *a)

@@ -147,6 +147,12 @@ void nm__delays_pade_rhs(nm_delay_line *L, const nm_eval *ev, double t, const do
 double nm__delays_next_break(const nm_delay_line *L, const nm_model *m, const nm_eval *ev,
                              double t, int *kink);
 
+/* cli.c: print "error: ..." (one line) to stderr; returns code (the exit status). */
+int nm__cli_error(int code, const char *fmt, ...)
+#if defined(__GNUC__)
+    __attribute__((format(printf, 2, 3)))
+#endif
+    ;
 /* cli.c: apply the simulator's common flags (argv[0] is the program or
  * sub-command name); 0, or the exit code after printing the reason. */
 int nm__cli_configure(nm_sim *sim, int argc, char **argv);
