@@ -44,6 +44,7 @@ add_library(nmrt STATIC
   src/cli_analysis.c
   src/csv.c
   src/npy.c
+  src/rows.c
   src/cli.c
   src/lcm_sink.c
   src/lcm_cli.c

@@ -61,10 +61,17 @@ def runtime_link_flags() -> list[str]:
                       "cmake --build build), or set NM_BUILD_DIR to its build directory")
 
 
-def build_executable(c_file: Path, exe: Path) -> None:
-    """Compile and link one generated model against libnmrt."""
+def build_executable(c_file: Path, exe: Path, shared: bool = False) -> None:
+    """Compile and link one generated model against libnmrt: a simulator,
+    or (shared) a library for the in-process API (nmc.simulator), which
+    carries all of libnmrt."""
     cc = os.environ.get("CC", "cc")
-    cmd = [cc, "-std=c99", "-O2", "-Wall", "-Wextra", "-o", str(exe), str(c_file)] + runtime_link_flags()
+    flags = runtime_link_flags()
+    if shared:
+        flags = [f for a in flags for f in (
+            ["-Wl,--whole-archive", a, "-Wl,--no-whole-archive"] if a.endswith("libnmrt.a") else [a])]
+        flags = ["-shared", "-fPIC"] + flags
+    cmd = [cc, "-std=c99", "-O2", "-Wall", "-Wextra", "-o", str(exe), str(c_file)] + flags
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise DriverError("internal error: the generated C did not compile (please report this "
@@ -149,11 +156,11 @@ def cmd_compile(args) -> int:
 
 def cmd_build(args) -> int:
     ir, c = _compile(args.file)
-    exe = Path(args.output) if args.output else Path(ir.name)
+    exe = Path(args.output) if args.output else Path(ir.name + (".so" if args.shared else ""))
     with tempfile.TemporaryDirectory() as tmp:
         c_file = Path(tmp) / f"{ir.name}.c"
         c_file.write_text(c)
-        build_executable(c_file, exe)
+        build_executable(c_file, exe, args.shared)
     print(exe)
     return 0
 
@@ -188,6 +195,8 @@ def main(argv=None) -> int:
     s = sub.add_parser("build", help="compile and link the model's simulator")
     s.add_argument("file")
     s.add_argument("-o", "--output", help="executable (default: the model's name)")
+    s.add_argument("--shared", action="store_true",
+                   help="a shared library for the Python API (nmc.simulator) instead")
     s.set_defaults(func=cmd_build)
     s = sub.add_parser("run", help="build (cached) and run; later arguments go to the simulator")
     s.add_argument("file")

@@ -280,6 +280,16 @@ nm_sink nm_csv_sink(FILE *f);
  * signal, named as in the CSV header, SI) to f, which must be seekable. */
 nm_sink nm_npy_sink(FILE *f);
 
+/** Rows kept in memory (the in-process API): t and the recorded signals,
+ * row-major; the buffer is reused by the next run. */
+typedef struct nm_rows nm_rows;
+nm_rows *nm_rows_create(void);
+void nm_rows_destroy(nm_rows *rows);
+long nm_rows_count(const nm_rows *rows);
+int nm_rows_width(const nm_rows *rows);
+const double *nm_rows_data(const nm_rows *rows);
+const char *nm_rows_name(const nm_rows *rows, int k);
+
 /** A simulation of model; NULL only when out of memory. Params start at their defaults. */
 nm_sim *nm_sim_create(const nm_model *model);
 /** Frees everything the handle owns; NULL is allowed. */
@@ -315,6 +325,8 @@ nm_status nm_sim_set_delays(nm_sim *sim, nm_delay_mode mode, int pade_order);
  * the time, CVODE's reason and the states that dominate the local error.
  */
 nm_status nm_sim_run(nm_sim *sim, const nm_sink *sink);
+/** nm_sim_run into rows (which are replaced). */
+nm_status nm_sim_run_rows(nm_sim *sim, nm_rows *rows);
 
 /**
  * Parse a quantity such as "40 ms", "40ms", "1.5 pps/nA" or "0.04" with the
