@@ -343,19 +343,45 @@ def nm_cmd(exe, m, rtol, atol, sample=None):
             "--sample", repr(sample or m["sample"]), "--rtol", repr(rtol), "--atol", repr(atol)]
 
 
-NPY_OUT = Path(tempfile.mkdtemp(prefix="nm-bench-")) / "run.npy"
+_SIMS = {}
+
+
+def nm_simulator(exe, m):
+    """The model loaded in this process (nmc.simulator over a library from
+    `nmc build --shared`), set up as the CLI arguments m["args"] say."""
+    if exe not in _SIMS:
+        sys.path.insert(0, str(REPO / "compiler"))
+        from nmc.simulator import Simulator
+        so = Path(str(exe) + ".so")
+        p = subprocess.run([PY, "-m", "nmc", "build", "--shared", str(m["nm"]), "-o", str(so)],
+                           env=dict(os.environ, NM_BUILD_DIR=str(BUILD)), capture_output=True,
+                           text=True)
+        if p.returncode != 0:
+            raise SystemExit(f"nmc build --shared {m['nm']} failed:\n{p.stderr}")
+        sim = Simulator(so)
+        args = list(m["args"])
+        for flag, value in zip(args[::2], args[1::2]):
+            if flag == "--experiment":
+                sim.select(value)
+            elif flag == "--record":
+                sim.record(*value.split(","))
+            else:
+                raise SystemExit(f"nm_simulator: flag {flag} not mapped")
+        _SIMS[exe] = sim
+    return _SIMS[exe]
 
 
 def run_nm(exe, m, rtol, atol, sample=None):
-    """One timed run. nm writes its samples as .npy (binary, as JiTCDDE hands
-    back arrays); reading the file back is not timed."""
-    cmd = nm_cmd(exe, m, rtol, atol, sample) + ["--out", str(NPY_OUT)]
+    """One timed run, in this process as JiTCDDE's: the samples come back as
+    a NumPy array (nmc.simulator, rows kept in memory by libnmrt)."""
+    from nmc.simulator import SimulationError
+    sim = nm_simulator(exe, m)
     t0 = time.perf_counter()
-    p = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        rec = sim.run(t_end=m["t_end"], sample=sample or m["sample"], rtol=rtol, atol=atol)
+    except SimulationError as e:
+        return time.perf_counter() - t0, None, str(e)
     dt = time.perf_counter() - t0
-    if p.returncode != 0:
-        return dt, None, p.stderr.strip().splitlines()[-1] if p.stderr.strip() else "failed"
-    rec = np.load(NPY_OUT)
     data = np.column_stack([rec[name] for name in rec.dtype.names])
     return dt, data, None
 
@@ -384,12 +410,12 @@ def spawn_cost(repeats):
 
 
 def nm_empty_run(exe, m, repeats):
-    """The simulator's fixed cost: process start-up and one tiny step."""
+    """nm's fixed cost per run in process: set-up and one tiny step."""
+    sim = nm_simulator(exe, m)
     best = math.inf
     for _ in range(max(repeats, 3)):
         t0 = time.perf_counter()
-        subprocess.run([str(exe), *m["args"], "--t-end", "1e-6", "--sample", "1e-6"],
-                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
+        sim.run(t_end=1e-6, sample=1e-6)
         best = min(best, time.perf_counter() - t0)
     return best
 
@@ -658,9 +684,9 @@ def markdown(res):
     L.append("**Method.** The same equations, histories, stimuli, output grid and tolerances "
              "(`rtol`, and `atol = rtol * 1e-3`, SI) for both tools. Each (model, tolerance, "
              "tool) is run repeatedly with the two tools interleaved; the best wall time is "
-             "kept. nm: the whole simulator process (start-up, integration, its samples written as a .npy file), "
+             "kept. nm: in this process, through nmc.simulator (ctypes over libnmrt: integration, samples kept in memory, handed back as a NumPy array), "
              "timed from Python; its one-off `nmc build` is listed separately, and so is an "
-             "empty run (`--t-end 1e-6`), its fixed cost of starting a process. JiTCDDE: its "
+             "empty run (`t_end` 1e-6), its fixed cost per run. JiTCDDE: its "
              "integration loop in the benchmark's process (fresh past, `adjust_diff` at t = 0, "
              "steps clipped to land on the pulse edges, where the control parameter is switched "
              "with `set_parameters` + `adjust_diff` (shift_ratio 1e-8 for both: the default "
@@ -681,7 +707,7 @@ def markdown(res):
              "bracket it (`interp.`; the cheapest run's time if even that one meets the target, "
              "never extrapolated). Ratio = JiTCDDE time / nm time: above 1 nm is faster. "
              "`net` repeats the interpolated ratio with nm's empty-run time subtracted, i.e. "
-             "nm's integration without its process start-up.")
+             "nm's integration without its fixed cost per run.")
     L.append("")
     L.append("### Summary")
     L.append("")
@@ -713,16 +739,16 @@ def markdown(res):
              "resolved. `nm atol factors`: nm multiplies `--atol` by each state's typical magnitude "
              "(from its declared unit or initial value); JiTCDDE takes one atol for all states, "
              "so where a factor is below 1 nm's absolute tolerance on that state is that much "
-             "tighter (it matters only near zero crossings: atol is 1e-3 rtol). `nm empty run`: the simulator with `--t-end 1e-6`; of it, "
-             f"{res['spawn'] * 1e3:.2f} ms is the cost of starting any process from the "
-             "benchmark's Python (`true`).")
+             "tighter (it matters only near zero crossings: atol is 1e-3 rtol). `nm empty run`: a run with `t_end` 1e-6 in process (set-up and one step; "
+             f"for scale, starting any process from the benchmark's Python costs "
+             f"{res['spawn'] * 1e3:.2f} ms).")
     L.append("")
     L.append("### Where the time goes")
     L.append("")
-    L.append("Best wall times at the middle tolerance: nm's empty run (process start-up), then "
+    L.append("Best wall times at the middle tolerance: nm's empty run (set-up per run), then "
              "each tool with 11 output samples (t_end / 10 apart) and with the full output grid "
              "of the tables below (the difference is the cost of the output: for nm a CVODE "
-             "interpolation, the recorded signals and a CSV row per sample).")
+             "interpolation, the recorded signals and a row in memory per sample).")
     L.append("")
     L.append("| model | rtol | nm empty run | nm, 11 samples | nm, full grid | JiTCDDE, 11 samples "
              "| JiTCDDE, full grid |")
