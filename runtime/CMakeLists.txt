@@ -6,6 +6,7 @@ include(GNUInstallDirs)
 # the tests into build/lcm/python. lcm-gen's C has warnings under -Wall
 # -Wextra, so it is an object library of its own, without -Werror.
 find_package(PkgConfig REQUIRED)
+find_package(Threads REQUIRED)
 pkg_check_modules(LCM REQUIRED IMPORTED_TARGET lcm)
 find_program(NM_LCM_GEN lcm-gen REQUIRED)
 file(GLOB nm_lcm_types CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/lcm/*.lcm)
@@ -63,6 +64,7 @@ target_link_libraries(nmrt PUBLIC
   SUNDIALS::cvode_shared
   SUNDIALS::kinsol_shared
   ${CMAKE_DL_LIBS}
+  Threads::Threads
   NLopt::nlopt
   SUNDIALS::nvecserial_shared
   SUNDIALS::sunlinsoldense_shared
@@ -84,12 +86,12 @@ set(_nmrt_sanitize "")
 if(NM_SANITIZE)
   set(_nmrt_sanitize "-fsanitize=address,undefined ")
 endif()
+set(_nmrt_libs "-lsundials_cvode -lsundials_kinsol -lsundials_nvecserial -lsundials_sunlinsoldense -lsundials_sunmatrixdense -lnlopt ${_nmrt_lcm} -pthread -ldl -lm")
 file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/nmrt-link.txt CONTENT
-  "${_nmrt_sanitize}-I${CMAKE_CURRENT_SOURCE_DIR}/include $<TARGET_FILE:nmrt> -lsundials_cvode -lsundials_kinsol -lsundials_nvecserial -lsundials_sunlinsoldense -lsundials_sunmatrixdense -lnlopt ${_nmrt_lcm} -lm\n")
+  "${_nmrt_sanitize}-I${CMAKE_CURRENT_SOURCE_DIR}/include $<TARGET_FILE:nmrt> ${_nmrt_libs}\n")
 
 # The same line for an installed libnmrt, written at install time so that
 # `cmake --install --prefix P` gets P; `nmc build` looks in <prefix>/share/nm.
-set(_nmrt_libs "-lsundials_cvode -lsundials_kinsol -lsundials_nvecserial -lsundials_sunlinsoldense -lsundials_sunmatrixdense -lnlopt ${_nmrt_lcm} -lm")
 install(CODE "
   file(WRITE \"\$ENV{DESTDIR}\${CMAKE_INSTALL_PREFIX}/share/nm/nmrt-link.txt\"
        \"${_nmrt_sanitize}-I\${CMAKE_INSTALL_PREFIX}/${CMAKE_INSTALL_INCLUDEDIR} \${CMAKE_INSTALL_PREFIX}/${CMAKE_INSTALL_LIBDIR}/$<TARGET_FILE_NAME:nmrt> ${_nmrt_libs}\\n\")

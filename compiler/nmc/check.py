@@ -6,6 +6,8 @@ which needs every quantity's dimension.
 """
 from __future__ import annotations
 
+import fnmatch
+import re
 from fractions import Fraction
 
 from . import ast
@@ -544,7 +546,6 @@ class Dims:
 def vary_params(flat: FlatModel, opt) -> list:
     """(param name, pattern pos, bounds exprs or None) for every param a
     `vary` pattern matches, in declaration order, each once."""
-    import fnmatch
     out, seen = [], set()
     for pattern, pos, bounds in opt.vary:
         for name, d in flat.symbols.items():
@@ -554,12 +555,11 @@ def vary_params(flat: FlatModel, opt) -> list:
     return out
 
 
-ALGORITHM = __import__("re").compile(r"^(global|local|[GL][ND]_[A-Z0-9_]+|AUGLAG\w*|G_MLSL\w*)$")
+ALGORITHM = re.compile(r"^(global|local|[GL][ND]_[A-Z0-9_]+|AUGLAG\w*|G_MLSL\w*)$")
 
 
 def check_optimisations(flat: FlatModel, errors: list) -> None:
     """Each optimise block varies bounded params and has a known objective."""
-    import fnmatch
     experiments = {e.name for e in flat.experiments}
     params = [n for n, d in flat.symbols.items() if kind_of(d) == "param"]
     for opt in flat.optimisations:

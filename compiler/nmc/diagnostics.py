@@ -26,9 +26,6 @@ class SourcePos:
         """From a lark ``meta`` or ``Token`` (both carry line/column/end_*)."""
         return SourcePos(file, meta.line, meta.column, meta.end_line, meta.end_column)
 
-    def short(self) -> str:
-        return f"{self.file}:{self.line}"
-
     def __str__(self) -> str:
         return f"{self.file}:{self.line}:{self.col}"
 

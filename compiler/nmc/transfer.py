@@ -183,7 +183,6 @@ class Realisation:
 
     derivs: list        # derivative expression of each state (in state order)
     output: ast.Expr    # y
-    scale: float        # omega0: state j is x_j / omega0^(j-1)
 
 
 def realise(num, den, u, state_refs, pos) -> Realisation:
@@ -215,5 +214,5 @@ def realise(num, den, u, state_refs, pos) -> Realisation:
         y = _add(y, _mul(_mul(c, W[j], pos), state_refs[j], pos), pos)
     if not (_is_const(d) and d.value == 0.0):
         y = _add(y, _mul(d, u, pos), pos)
-    return Realisation(derivs, y if y is not None else _num(pos, 0.0), w)
+    return Realisation(derivs, y if y is not None else _num(pos, 0.0))
 

@@ -328,7 +328,6 @@ void nm_linear_free(nm_linear *lin)
     free(lin->y);
     free(lin->inputs);
     free(lin->outputs);
-    nm__lapack_close(lin->lapack);
     free(lin);
 }
 
@@ -441,9 +440,11 @@ nm_status nm_linearise(nm_sim *sim, const int *inputs, int m_in, const int *outp
         for (int k = 0; k < p; k++)
             lin->y[k] = pt.y[outputs[k]];
     }
-    /* The delay-resolved model: delays frozen at their equilibrium values. */
+    /* The delay-resolved model: delays frozen at their equilibrium values.
+     * Padé mode replaces it by the augmented system, so it skips this. */
+    int pade = nd > 0 && sim->delay_mode == NM_DELAY_PADE;
     double *frozen = NULL, *work = NULL, *s_p = NULL, *s_m = NULL;
-    if (st == NM_OK) {
+    if (st == NM_OK && !pade) {
         size_t sz = (size_t)(nd > 0 ? nd : 1);
         frozen = calloc(sz, sizeof *frozen);
         s_p = calloc(sz, sizeof *s_p);
@@ -463,7 +464,7 @@ nm_status nm_linearise(nm_sim *sim, const int *inputs, int m_in, const int *outp
             || !lin->G || !lin->S || !lin->Su || !lin->Sd || !lin->T)
             st = nm__fail(sim, NM_ERR_MEMORY, "out of memory");
     }
-    if (st == NM_OK) {
+    if (st == NM_OK && !pade) {
         if (nd > 0) {
             eval_sources(&pt, lin->x, frozen);
             memcpy(lin->T, nm__delays_times(pt.L), (size_t)nd * sizeof *lin->T);
@@ -529,7 +530,7 @@ nm_status nm_linearise(nm_sim *sim, const int *inputs, int m_in, const int *outp
     free(s_p);
     free(s_m);
     free(work);
-    if (st == NM_OK && nd > 0 && sim->delay_mode == NM_DELAY_PADE)
+    if (st == NM_OK && pade)
         st = nm__linearise_pade(sim, lin);
     if (st != NM_OK) {
         nm_linear_free(lin);
@@ -790,31 +791,42 @@ nm_status nm_rest_with_fixed(nm_sim *sim, const unsigned char *fixed, double *x,
     return st;
 }
 
+nm_status nm_rest_signals(nm_sim *sim, const double *x, double *u, double *y)
+{
+    const nm_model *m = sim->model;
+    nm_point pt;
+    nm_status st = point_init(&pt, sim, NM_DELAY_EXACT, 0);
+    if (st == NM_OK) {
+        point_hold_inputs(&pt, x);
+        nm__delays_bind(pt.L, x);
+        m->signals_at(&pt.ev, 0.0, x, y);
+        if (u != NULL)
+            memcpy(u, pt.u, (size_t)m->n_input * sizeof *u);
+    }
+    point_free(&pt);
+    return st;
+}
+
 /* The signals `outputs` at rest with the inputs held at u (n_input values,
  * NaN as bound) and, if fixed != NULL, the states marked there held at x. */
 static nm_status rest_outputs(nm_sim *sim, const double *u, const unsigned char *fixed, double *x,
                               const int *outputs, int no, double *values)
 {
     const nm_model *m = sim->model;
+    double *y = malloc(((size_t)m->n_signal + 1) * sizeof *y);
+    if (y == NULL)
+        return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
     const double *keep = sim->hold_inputs;
     sim->hold_inputs = u;
     double residual;
     nm_status st = fixed ? nm_rest_with_fixed(sim, fixed, x, &residual)
                          : nm_equilibrium(sim, x, &residual);
+    if (st == NM_OK)
+        st = nm_rest_signals(sim, x, NULL, y);
     sim->hold_inputs = keep;
-    if (st != NM_OK)
-        return st;
-    nm_point pt;
-    st = point_init(&pt, sim, NM_DELAY_EXACT, 0);
-    if (st == NM_OK) {
-        for (int i = 0; i < m->n_input; i++)
-            pt.u[i] = u[i];
-        point_hold_inputs(&pt, x);
-        m->signals_at(&pt.ev, 0.0, x, pt.y);
-        for (int k = 0; k < no; k++)
-            values[k] = pt.y[outputs[k]];
-    }
-    point_free(&pt);
+    for (int k = 0; st == NM_OK && k < no; k++)
+        values[k] = y[outputs[k]];
+    free(y);
     return st;
 }
 

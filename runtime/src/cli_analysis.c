@@ -103,25 +103,33 @@ static const char *state_name(const nm_model *m, int i, char *buf, size_t len)
 static int cmd_equilibrium(nm_sim *sim)
 {
     const nm_model *m = sim->model;
-    nm_linear *lin = NULL;
-    /* the equilibrium, and the declared outputs there (through a linear model
-     * of no inputs, which holds both) */
-    if (nm_linearise(sim, NULL, 0, m->outputs, m->n_output, &lin) != NM_OK)
-        return fail(1, "%s", nm_sim_error(sim));
-    printf("# equilibrium of %s%s%s, inputs held at their t = 0 values: residual %.3g 1/s\n",
-           m->name, sim->experiment >= 0 ? ", experiment " : "",
-           sim->experiment >= 0 ? m->experiments[sim->experiment].name : "", lin->residual);
-    printf("name,kind,value,unit\n");
-    for (int i = 0; i < m->n_state; i++)
-        printf("%s,state,%.17g,%s\n", m->signals[i].name, lin->x[i], m->signals[i].unit);
-    for (int i = 0; i < m->n_input; i++)
-        printf("%s,input,%.17g,%s\n", m->signals[m->n_state + i].name, lin->u[i],
-               m->signals[m->n_state + i].unit);
-    for (int k = 0; k < m->n_output; k++)
-        printf("%s,output,%.17g,%s\n", m->signals[m->outputs[k]].name, lin->y[k],
-               m->signals[m->outputs[k]].unit);
-    nm_linear_free(lin);
-    return 0;
+    double residual;
+    double *x = malloc(((size_t)m->n_state + 1) * sizeof *x);
+    double *u = malloc(((size_t)m->n_input + 1) * sizeof *u);
+    double *y = malloc(((size_t)m->n_signal + 1) * sizeof *y);
+    int rc = 0;
+    if (!x || !u || !y)
+        rc = fail(1, "out of memory");
+    else if (nm_equilibrium(sim, x, &residual) != NM_OK || nm_rest_signals(sim, x, u, y) != NM_OK)
+        rc = fail(1, "%s", nm_sim_error(sim));
+    else {
+        printf("# equilibrium of %s%s%s, inputs held at their t = 0 values: residual %.3g 1/s\n",
+               m->name, sim->experiment >= 0 ? ", experiment " : "",
+               sim->experiment >= 0 ? m->experiments[sim->experiment].name : "", residual);
+        printf("name,kind,value,unit\n");
+        for (int i = 0; i < m->n_state; i++)
+            printf("%s,state,%.17g,%s\n", m->signals[i].name, x[i], m->signals[i].unit);
+        for (int i = 0; i < m->n_input; i++)
+            printf("%s,input,%.17g,%s\n", m->signals[m->n_state + i].name, u[i],
+                   m->signals[m->n_state + i].unit);
+        for (int k = 0; k < m->n_output; k++)
+            printf("%s,output,%.17g,%s\n", m->signals[m->outputs[k]].name, y[m->outputs[k]],
+                   m->signals[m->outputs[k]].unit);
+    }
+    free(x);
+    free(u);
+    free(y);
+    return rc;
 }
 
 static void print_matrix_json(const char *name, const double *a, int rows, int cols, int last)

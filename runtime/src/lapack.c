@@ -2,10 +2,13 @@
  * LAPACKE, loaded when an analysis first needs it. Linking it into every
  * simulator costs ~3 ms at each start (the dynamic loader resolving
  * OpenBLAS's symbols), three times a short run; most runs never call it.
- * The handle belongs to the nm_linear that opened it.
+ * Once loaded it stays for the process: the optimiser linearises thousands
+ * of times, and each reload would pay those 3 ms and OpenBLAS's thread start
+ * again.
  */
 #include <dlfcn.h>
-#include <stdlib.h>
+#include <pthread.h>
+#include <string.h>
 
 #include "nm_internal.h"
 
@@ -19,38 +22,35 @@ struct nm_lapack {
                         lapack_int *, lapack_complex_double *, lapack_int);
 };
 
-nm_lapack *nm__lapack_open(char *err, size_t len)
+static nm_lapack lapack;
+static char load_error[256];
+static pthread_once_t load_once = PTHREAD_ONCE_INIT;
+
+static void load(void)
 {
     static const char *const names[] = {"liblapacke.so.3", "liblapacke.so"};
-    nm_lapack *L = calloc(1, sizeof *L);
-    if (L == NULL) {
-        nm__format(err, len, "out of memory");
-        return NULL;
-    }
-    for (size_t i = 0; i < sizeof names / sizeof names[0] && L->handle == NULL; i++)
-        L->handle = dlopen(names[i], RTLD_NOW | RTLD_LOCAL);
-    if (L->handle != NULL) {
+    for (size_t i = 0; i < sizeof names / sizeof names[0] && lapack.handle == NULL; i++)
+        lapack.handle = dlopen(names[i], RTLD_NOW | RTLD_LOCAL);
+    if (lapack.handle != NULL) {
         /* POSIX: object and function pointers convert through dlsym */
-        *(void **)&L->dgeev = dlsym(L->handle, "LAPACKE_dgeev");
-        *(void **)&L->dgesv = dlsym(L->handle, "LAPACKE_dgesv");
-        *(void **)&L->zgesv = dlsym(L->handle, "LAPACKE_zgesv");
+        *(void **)&lapack.dgeev = dlsym(lapack.handle, "LAPACKE_dgeev");
+        *(void **)&lapack.dgesv = dlsym(lapack.handle, "LAPACKE_dgesv");
+        *(void **)&lapack.zgesv = dlsym(lapack.handle, "LAPACKE_zgesv");
     }
-    if (L->handle == NULL || !L->dgeev || !L->dgesv || !L->zgesv) {
-        nm__format(err, len, "cannot load LAPACKE (liblapacke.so.3): %s; install Debian's liblapacke",
-                   L->handle ? "a function is missing" : dlerror());
-        nm__lapack_close(L);
-        return NULL;
-    }
-    return L;
+    if (lapack.handle == NULL || !lapack.dgeev || !lapack.dgesv || !lapack.zgesv)
+        nm__format(load_error, sizeof load_error,
+                   "cannot load LAPACKE (liblapacke.so.3): %s; install Debian's liblapacke",
+                   lapack.handle ? "a function is missing" : dlerror());
 }
 
-void nm__lapack_close(nm_lapack *L)
+const nm_lapack *nm__lapack_open(char *err, size_t len)
 {
-    if (L == NULL)
-        return;
-    if (L->handle != NULL)
-        dlclose(L->handle);
-    free(L);
+    pthread_once(&load_once, load);
+    if (load_error[0] != '\0') {
+        nm__format(err, len, "%s", load_error);
+        return NULL;
+    }
+    return &lapack;
 }
 
 lapack_int nm__dgeev(const nm_lapack *L, lapack_int n, double *a, double *re, double *im, double *vr)

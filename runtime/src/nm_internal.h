@@ -163,8 +163,7 @@ int nm__analysis_main(nm_sim *sim, int argc, char **argv);
 #include <complex.h>
 #include <lapacke.h>
 typedef struct nm_lapack nm_lapack;
-nm_lapack *nm__lapack_open(char *err, size_t len);
-void nm__lapack_close(nm_lapack *L);
+const nm_lapack *nm__lapack_open(char *err, size_t len);
 lapack_int nm__dgeev(const nm_lapack *L, lapack_int n, double *a, double *re, double *im, double *vr);
 lapack_int nm__dgesv(const nm_lapack *L, lapack_int n, lapack_int nrhs, double *a, lapack_int *ipiv,
                      double *b);

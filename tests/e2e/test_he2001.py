@@ -103,10 +103,11 @@ def test_force_velocity_is_smooth_at_zero_and_tends_to_1_8(curves):
     """'The formulation (4) assumes that the force-velocity function has a
     continuous derivative at zero' and 'fv can take values between zero and 1.8'."""
     v, fv = curves["t"] - 1.0, curves["fv_curve"]
-    assert slope(v, fv, 0.0, -1) == pytest.approx(3.25, rel=1e-2)
-    assert slope(v, fv, 0.0, +1) == pytest.approx(3.25, rel=1e-2)
+    # a one-sided difference over dv = 1e-4 is off by h |fv''| / 2, < 4e-4 relative
+    assert slope(v, fv, 0.0, -1) == pytest.approx(3.25, rel=1e-3)
+    assert slope(v, fv, 0.0, +1) == pytest.approx(3.25, rel=1e-3)
     assert fv[0] == pytest.approx(0.0, abs=1e-12)            # vn = -1: zero force
-    assert (1 + 7.3125 * 1e6) / (1 + 4.0625 * 1e6) == pytest.approx(1.8, rel=1e-6)
+    assert curves["fv_fast"][0] == pytest.approx(1.8, rel=1e-6)
     assert fv.max() < 1.8
 
 

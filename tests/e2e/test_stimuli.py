@@ -37,7 +37,7 @@ def test_ramp_pulse_step_integrals(run):
     np.testing.assert_allclose(run["xr"], xr, atol=1e-9)
     xp = 2 * np.clip(t - 0.3, 0, 0.25) + np.maximum(t - 0.6, 0)
     np.testing.assert_allclose(run["xp"], xp, atol=1e-9)
-    assert np.all(np.abs(np.interp(t, [0.2, 0.7], [1, 3]) - fr) < 1e-12)
+    np.testing.assert_allclose(run["fr"], fr, atol=1e-12)
 
 
 def test_sine(run):

@@ -355,7 +355,7 @@ typedef struct nm_linear {
     double *y;                  /* the outputs there (p) */
     int *inputs, *outputs;      /* model input indices, signal indices */
     double residual;            /* of the equilibrium (1/s, scaled) */
-    struct nm_lapack *lapack;   /* private: LAPACKE, loaded for the analyses */
+    const struct nm_lapack *lapack; /* private: LAPACKE, loaded for the analyses */
 } nm_linear;
 
 /**
@@ -367,6 +367,9 @@ typedef struct nm_linear {
 nm_status nm_equilibrium(nm_sim *sim, double *x, double *residual);
 /** As nm_equilibrium from x (in/out), with the states marked in fixed held. */
 nm_status nm_rest_with_fixed(nm_sim *sim, const unsigned char *fixed, double *x, double *residual);
+/** The signals at (t = 0, x) with the inputs held as nm_equilibrium holds
+ * them: all n_signal values into y; the n_input held inputs into u unless NULL. */
+nm_status nm_rest_signals(nm_sim *sim, const double *x, double *u, double *y);
 /** Linearise at the equilibrium (central differences); *out to be freed with nm_linear_free. */
 nm_status nm_linearise(nm_sim *sim, const int *inputs, int m, const int *outputs, int p,
                        nm_linear **out);
