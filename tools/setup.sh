@@ -7,9 +7,10 @@
 set -euo pipefail
 repo=$(cd "$(dirname "$0")/.." && pwd)
 
+# iproute2: `ip`, which the live test needs inside its network namespace.
 debs=(build-essential cmake pkg-config python3 python3-venv python3-pip
       libsundials-dev libnlopt-dev liblapacke-dev libcmocka-dev
-      liblcm-dev liblcm-bin libglib2.0-dev)
+      liblcm-dev liblcm-bin libglib2.0-dev iproute2)
 missing=()
 for p in "${debs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' || missing+=("$p")
