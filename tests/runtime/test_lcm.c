@@ -205,9 +205,44 @@ typedef struct run_result {
     char notices[4096];
 } run_result;
 
-static run_result run_lag(lcm_t *lc, nm_lcm_sink_options *opt, mem_sink *mem, double t_end,
-                          double dt, nm_sim **sim_out)
+/* One memq:// bus per test (cmocka set-up and tear-down): the subscriber,
+ * the rows the sink also writes, and the sink's options. */
+typedef struct bus {
+    lcm_t *lc;
+    listener L;
+    mem_sink mem;
+    nm_lcm_sink_options opt;
+} bus;
+
+static int bus_open(void **state)
 {
+    bus *b = calloc(1, sizeof *b);
+    if (b == NULL || (b->lc = lcm_create("memq://")) == NULL) {
+        free(b);
+        return -1;
+    }
+    listen(&b->L, b->lc);
+    *state = b;
+    return 0;
+}
+
+static int bus_close(void **state)
+{
+    bus *b = *state;
+    listener_free(&b->L);
+    mem_free(&b->mem);
+    lcm_destroy(b->lc);
+    free(b);
+    return 0;
+}
+
+/* The lag model run for t_end with rows every dt through an LCM sink made
+ * from b->opt. */
+static run_result run_lag(bus *b, double t_end, double dt, nm_sim **sim_out)
+{
+    lcm_t *lc = b->lc;
+    nm_lcm_sink_options *opt = &b->opt;
+    mem_sink *mem = &b->mem;
     run_result res;
     memset(&res, 0, sizeof res);
     nm_sim *sim = nm_sim_create(&lag_model);
@@ -249,36 +284,29 @@ static run_result run_lag(lcm_t *lc, nm_lcm_sink_options *opt, mem_sink *mem, do
  * schema names and labels them without the model. */
 static void memq_frames_equal_rows(void **state)
 {
-    (void)state;
-    lcm_t *lc = lcm_create("memq://");
-    assert_non_null(lc);
-    listener L;
-    listen(&L, lc);
-    mem_sink mem;
-    nm_lcm_sink_options opt;
-    memset(&opt, 0, sizeof opt);
-    run_result r = run_lag(lc, &opt, &mem, 1.0, 1e-3, NULL);
+    bus *b = *state;
+    run_result r = run_lag(b, 1.0, 1e-3, NULL);
     assert_int_equal(r.st, NM_OK);
-    assert_int_equal(mem.n_row, 1001);
-    assert_int_equal(L.n_frame, 1001);
+    assert_int_equal(b->mem.n_row, 1001);
+    assert_int_equal(b->L.n_frame, 1001);
     assert_int_equal(r.stats.frames, 1001);
-    for (int k = 0; k < L.n_frame; k++) {
-        assert_int_equal(L.frames[k].seq, k);
-        assert_int_equal(L.frames[k].n, 3);
-        assert_true(L.frames[k].t == mem_at(&mem, k, 0));
+    for (int k = 0; k < b->L.n_frame; k++) {
+        assert_int_equal(b->L.frames[k].seq, k);
+        assert_int_equal(b->L.frames[k].n, 3);
+        assert_true(b->L.frames[k].t == mem_at(&b->mem, k, 0));
         for (int j = 0; j < 3; j++)
-            assert_true(L.frames[k].values[j] == mem_at(&mem, k, j + 1));
+            assert_true(b->L.frames[k].values[j] == mem_at(&b->mem, k, j + 1));
     }
-    assert_near(L.frames[1000].values[0], 1.0 - exp(-2.0), 1e-5);
-    assert_true(L.n_schema >= 2); /* at start and after 1 s of simulation */
-    nm_schema_t *s = L.schema;
+    assert_near(b->L.frames[1000].values[0], 1.0 - exp(-2.0), 1e-5);
+    assert_true(b->L.n_schema >= 2); /* at start and after 1 s of simulation */
+    nm_schema_t *s = b->L.schema;
     assert_string_equal(s->model, "lag");
     assert_int_equal(s->n, 3);
     assert_string_equal(s->names[0], "x");
     assert_string_equal(s->names[1], "u");
     assert_string_equal(s->kinds[1], "input");
     assert_string_equal(s->units[2], "1/s");
-    assert_true(s->schema_id == L.frames[0].schema_id);
+    assert_true(s->schema_id == b->L.frames[0].schema_id);
     assert_near(s->rate, 1000.0, 1e-9);
     assert_string_equal(s->control_channel, "nm.lag.control");
     assert_int_equal(s->n_control, 3);
@@ -288,34 +316,25 @@ static void memq_frames_equal_rows(void **state)
     assert_near(s->control_hi[1], 10.0, 0.0);
     assert_near(s->control_value[1], 2.0, 0.0);
     assert_true(isnan(s->control_value[0]));
-    assert_true(L.n_event >= 2);
-    assert_int_equal(L.events[0].kind, NM_EVENT_T_START);
-    assert_int_equal(L.events[L.n_event - 1].kind, NM_EVENT_T_END);
-    listener_free(&L);
-    mem_free(&mem);
-    lcm_destroy(lc);
+    assert_true(b->L.n_event >= 2);
+    assert_int_equal(b->L.events[0].kind, NM_EVENT_T_START);
+    assert_int_equal(b->L.events[b->L.n_event - 1].kind, NM_EVENT_T_END);
 }
 
 /* u = 3 sent when the frame at 0.5 s arrives: applied at the next sample,
  * 0.501 s (shown in that row), x follows 3 + (x1 - 3) e^(-k (t - t1)). */
 static void live_input_changes_the_trajectory(void **state)
 {
-    (void)state;
-    lcm_t *lc = lcm_create("memq://");
-    listener L;
-    listen(&L, lc);
+    bus *b = *state;
     control_at c[] = {{0.5, NM_CONTROL_T_SET, "u", 3.0, 0.0, 0}};
-    L.controls = c;
-    L.n_control = 1;
-    mem_sink mem;
-    nm_lcm_sink_options opt;
-    memset(&opt, 0, sizeof opt);
-    run_result r = run_lag(lc, &opt, &mem, 1.0, 1e-3, NULL);
+    b->L.controls = c;
+    b->L.n_control = 1;
+    run_result r = run_lag(b, 1.0, 1e-3, NULL);
     assert_int_equal(r.st, NM_OK);
     assert_int_equal(r.stats.applied, 1);
     const double k = 2.0, t1 = 0.501, x1 = 1.0 - exp(-k * t1);
-    for (int i = 0; i < mem.n_row; i++) {
-        double t = mem_at(&mem, i, 0), x = mem_at(&mem, i, 1), u = mem_at(&mem, i, 2);
+    for (int i = 0; i < b->mem.n_row; i++) {
+        double t = mem_at(&b->mem, i, 0), x = mem_at(&b->mem, i, 1), u = mem_at(&b->mem, i, 2);
         if (t < t1 - 1e-12) {
             assert_near(u, 1.0, 0.0);
             assert_near(x, 1.0 - exp(-k * t), 1e-5);
@@ -326,42 +345,33 @@ static void live_input_changes_the_trajectory(void **state)
     }
     /* Echoed: an APPLIED event at t1, at the sequence number of its frame. */
     int found = 0;
-    for (int e = 0; e < L.n_event; e++)
-        if (L.events[e].kind == NM_EVENT_T_APPLIED) {
+    for (int e = 0; e < b->L.n_event; e++)
+        if (b->L.events[e].kind == NM_EVENT_T_APPLIED) {
             found = 1;
-            assert_near(L.events[e].t, t1, 1e-12);
-            assert_string_equal(L.events[e].name, "u");
-            assert_near(L.events[e].value, 3.0, 0.0);
-            assert_int_equal(L.events[e].id, 1);
-            assert_int_equal(L.events[e].seq, 501);
-            assert_near(L.frames[501].values[1], 3.0, 0.0);
-            assert_int_equal(L.frames[501].n_applied, 1);
+            assert_near(b->L.events[e].t, t1, 1e-12);
+            assert_string_equal(b->L.events[e].name, "u");
+            assert_near(b->L.events[e].value, 3.0, 0.0);
+            assert_int_equal(b->L.events[e].id, 1);
+            assert_int_equal(b->L.events[e].seq, 501);
+            assert_near(b->L.frames[501].values[1], 3.0, 0.0);
+            assert_int_equal(b->L.frames[501].n_applied, 1);
         }
     assert_true(found);
     assert_non_null(strstr(r.notices, "live: u = 3 at t = 0.501 s"));
-    listener_free(&L);
-    mem_free(&mem);
-    lcm_destroy(lc);
 }
 
 /* A param set live: k = 5 at 0.2 s; k2 (derived, 2 k) follows; a release
  * of u after a set returns it to its binding; the sim's own k is untouched. */
 static void live_param_and_release(void **state)
 {
-    (void)state;
-    lcm_t *lc = lcm_create("memq://");
-    listener L;
-    listen(&L, lc);
+    bus *b = *state;
     control_at c[] = {{0.2, NM_CONTROL_T_SET, "k", 5.0, 0.0, 0},
                       {0.4, NM_CONTROL_T_SET, "u", 2.0, 0.0, 0},
                       {0.6, NM_CONTROL_T_RELEASE, "u", 0.0, 0.0, 0}};
-    L.controls = c;
-    L.n_control = 3;
-    mem_sink mem;
-    nm_lcm_sink_options opt;
-    memset(&opt, 0, sizeof opt);
+    b->L.controls = c;
+    b->L.n_control = 3;
     nm_sim *sim;
-    run_result r = run_lag(lc, &opt, &mem, 1.0, 1e-3, &sim);
+    run_result r = run_lag(b, 1.0, 1e-3, &sim);
     assert_int_equal(r.st, NM_OK);
     assert_int_equal(r.stats.applied, 3);
     /* piecewise: k = 2, u = 1 to 0.201; k = 5 after; u = 2 on [0.401, 0.601) */
@@ -371,72 +381,54 @@ static void live_param_and_release(void **state)
         x = seg[s][2] + (x - seg[s][2]) * exp(-seg[s][1] * (seg[s][0] - t));
         t = seg[s][0];
         if (s < 3) /* the row at each stop */
-            assert_near(mem_at(&mem, (int)lround(t * 1000.0), 1), x, 1e-5);
+            assert_near(mem_at(&b->mem, (int)lround(t * 1000.0), 1), x, 1e-5);
     }
-    assert_near(mem_at(&mem, mem.n_row - 1, 1), x, 1e-5);
+    assert_near(mem_at(&b->mem, b->mem.n_row - 1, 1), x, 1e-5);
     /* k2 = 2 k: 4 before 0.201, 10 after (the let k2x = k2 x shows it) */
     int i0 = 150, i1 = 300;
-    assert_near(mem_at(&mem, i0, 3) / mem_at(&mem, i0, 1), 4.0, 1e-12);
-    assert_near(mem_at(&mem, i1, 3) / mem_at(&mem, i1, 1), 10.0, 1e-12);
-    assert_near(mem_at(&mem, 500, 2), 2.0, 0.0);
-    assert_near(mem_at(&mem, 700, 2), 1.0, 0.0);
+    assert_near(mem_at(&b->mem, i0, 3) / mem_at(&b->mem, i0, 1), 4.0, 1e-12);
+    assert_near(mem_at(&b->mem, i1, 3) / mem_at(&b->mem, i1, 1), 10.0, 1e-12);
+    assert_near(mem_at(&b->mem, 500, 2), 2.0, 0.0);
+    assert_near(mem_at(&b->mem, 700, 2), 1.0, 0.0);
     assert_near(nm_sim_param(sim, "k"), 2.0, 0.0);
     nm_sim_destroy(sim);
-    listener_free(&L);
-    mem_free(&mem);
-    lcm_destroy(lc);
 }
 
 /* A ramp of u from 1 to 3 over 0.1 s starting at 0.301: a staircase at the
  * samples, exact at both ends. */
 static void live_ramp(void **state)
 {
-    (void)state;
-    lcm_t *lc = lcm_create("memq://");
-    listener L;
-    listen(&L, lc);
+    bus *b = *state;
     control_at c[] = {{0.3, NM_CONTROL_T_SET, "u", 3.0, 0.1, 0}};
-    L.controls = c;
-    L.n_control = 1;
-    mem_sink mem;
-    nm_lcm_sink_options opt;
-    memset(&opt, 0, sizeof opt);
-    run_result r = run_lag(lc, &opt, &mem, 0.6, 1e-3, NULL);
+    b->L.controls = c;
+    b->L.n_control = 1;
+    run_result r = run_lag(b, 0.6, 1e-3, NULL);
     assert_int_equal(r.st, NM_OK);
-    assert_near(mem_at(&mem, 301, 2), 1.0, 1e-12);
-    assert_near(mem_at(&mem, 351, 2), 2.0, 1e-9);
-    assert_near(mem_at(&mem, 401, 2), 3.0, 0.0);
-    assert_near(mem_at(&mem, 550, 2), 3.0, 0.0);
+    assert_near(mem_at(&b->mem, 301, 2), 1.0, 1e-12);
+    assert_near(mem_at(&b->mem, 351, 2), 2.0, 1e-9);
+    assert_near(mem_at(&b->mem, 401, 2), 3.0, 0.0);
+    assert_near(mem_at(&b->mem, 550, 2), 3.0, 0.0);
     assert_int_equal(r.stats.applied, 2); /* the start and the end of the ramp */
-    listener_free(&L);
-    mem_free(&mem);
-    lcm_destroy(lc);
 }
 
 /* Unknown names, values out of bounds, garbage: a clear notice each, a
  * REJECTED event, and the run goes on unchanged. */
 static void bad_controls_are_reported_and_ignored(void **state)
 {
-    (void)state;
-    lcm_t *lc = lcm_create("memq://");
-    listener L;
-    listen(&L, lc);
+    bus *b = *state;
     control_at c[] = {{0.1, NM_CONTROL_T_SET, "uu", 3.0, 0.0, 0},
                       {0.2, NM_CONTROL_T_SET, "k", 20.0, 0.0, 0},
                       {0.3, NM_CONTROL_T_SET, "u", NAN, 0.0, 0},
                       {0.4, NM_CONTROL_T_RELEASE, "k", 0.0, 0.0, 0},
                       {0.5, 9, "u", 1.0, 0.0, 0}};
-    L.controls = c;
-    L.n_control = 5;
+    b->L.controls = c;
+    b->L.n_control = 5;
     static const unsigned char junk[] = {1, 2, 3, 4, 5};
-    L.raw = junk;
-    L.raw_len = 5;
-    mem_sink mem;
-    nm_lcm_sink_options opt;
-    memset(&opt, 0, sizeof opt);
-    run_result r = run_lag(lc, &opt, &mem, 1.0, 1e-3, NULL);
+    b->L.raw = junk;
+    b->L.raw_len = 5;
+    run_result r = run_lag(b, 1.0, 1e-3, NULL);
     assert_int_equal(r.st, NM_OK);
-    assert_int_equal(mem.n_row, 1001);
+    assert_int_equal(b->mem.n_row, 1001);
     assert_int_equal(r.stats.applied, 0);
     assert_int_equal(r.stats.rejected, 6);
     const char *want[] = {"unknown input or param 'uu' (did you mean 'u'?)",
@@ -449,40 +441,28 @@ static void bad_controls_are_reported_and_ignored(void **state)
     for (size_t k = 0; k < sizeof want / sizeof want[0]; k++)
         if (strstr(r.notices, want[k]) == NULL)
             fail_msg("notices lack \"%s\":\n%s", want[k], r.notices);
-    assert_near(mem_at(&mem, 1000, 1), 1.0 - exp(-2.0), 1e-5);
+    assert_near(mem_at(&b->mem, 1000, 1), 1.0 - exp(-2.0), 1e-5);
     int rejected = 0;
-    for (int e = 0; e < L.n_event; e++)
-        rejected += L.events[e].kind == NM_EVENT_T_REJECTED;
+    for (int e = 0; e < b->L.n_event; e++)
+        rejected += b->L.events[e].kind == NM_EVENT_T_REJECTED;
     assert_int_equal(rejected, 6);
-    listener_free(&L);
-    mem_free(&mem);
-    lcm_destroy(lc);
 }
 
 /* --lcm-rate: every 10th row a frame, sequence numbers still contiguous. */
 static void decimation(void **state)
 {
-    (void)state;
-    lcm_t *lc = lcm_create("memq://");
-    listener L;
-    listen(&L, lc);
-    mem_sink mem;
-    nm_lcm_sink_options opt;
-    memset(&opt, 0, sizeof opt);
-    opt.every = 10;
-    opt.also_every = 2;
-    run_result r = run_lag(lc, &opt, &mem, 1.0, 1e-3, NULL);
+    bus *b = *state;
+    b->opt.every = 10;
+    b->opt.also_every = 2;
+    run_result r = run_lag(b, 1.0, 1e-3, NULL);
     assert_int_equal(r.st, NM_OK);
-    assert_int_equal(L.n_frame, 101);
-    assert_int_equal(mem.n_row, 501);
-    for (int k = 0; k < L.n_frame; k++) {
-        assert_int_equal(L.frames[k].seq, k);
-        assert_near(L.frames[k].t, k * 0.01, 1e-12);
+    assert_int_equal(b->L.n_frame, 101);
+    assert_int_equal(b->mem.n_row, 501);
+    for (int k = 0; k < b->L.n_frame; k++) {
+        assert_int_equal(b->L.frames[k].seq, k);
+        assert_near(b->L.frames[k].t, k * 0.01, 1e-12);
     }
-    assert_near(L.schema->rate, 100.0, 1e-9);
-    listener_free(&L);
-    mem_free(&mem);
-    lcm_destroy(lc);
+    assert_near(b->L.schema->rate, 100.0, 1e-9);
 }
 
 /* The event log: lcm-logger's format, every event stamped in simulation
@@ -574,51 +554,41 @@ static double now_s(void)
  * paced all along; a factor no machine reaches reports overruns. */
 static void realtime_pacing_and_overruns(void **state)
 {
-    (void)state;
-    lcm_t *lc = lcm_create("memq://");
-    listener L;
-    listen(&L, lc);
-    mem_sink mem;
-    nm_lcm_sink_options opt;
-    memset(&opt, 0, sizeof opt);
-    opt.realtime = 4.0;
+    bus *b = *state;
+    b->opt.realtime = 4.0;
     double t0 = now_s();
-    run_result r = run_lag(lc, &opt, &mem, 0.4, 1e-3, NULL);
+    run_result r = run_lag(b, 0.4, 1e-3, NULL);
     double wall = now_s() - t0;
     assert_int_equal(r.st, NM_OK);
     assert_near(wall, 0.1, 0.02);
     assert_near(r.stats.wall, 0.1, 0.01);
     assert_true(r.stats.max_lag < 0.01);
-    listener_free(&L);
-    mem_free(&mem);
+    listener_free(&b->L);
+    mem_free(&b->mem);
 
-    listen(&L, lc);
-    memset(&opt, 0, sizeof opt);
-    opt.realtime = 1e8; /* 10000 rows in 0.1 ms */
-    r = run_lag(lc, &opt, &mem, 10.0, 1e-3, NULL);
+    listen(&b->L, b->lc);
+    b->opt.realtime = 1e8; /* 10000 rows in 0.1 ms */
+    r = run_lag(b, 10.0, 1e-3, NULL);
     assert_int_equal(r.st, NM_OK);
     assert_true(r.stats.overruns > 0);
     assert_true(r.stats.max_lag > 1e-3);
-    assert_true(L.frames[L.n_frame - 1].overruns == r.stats.overruns);
-    assert_true(L.frames[L.n_frame - 1].lag > 1e-3);
-    assert_true(L.events[L.n_event - 1].overruns == r.stats.overruns);
-    listener_free(&L);
-    mem_free(&mem);
-    lcm_destroy(lc);
+    assert_true(b->L.frames[b->L.n_frame - 1].overruns == r.stats.overruns);
+    assert_true(b->L.frames[b->L.n_frame - 1].lag > 1e-3);
+    assert_true(b->L.events[b->L.n_event - 1].overruns == r.stats.overruns);
 }
 
 int main(void)
 {
     const struct CMUnitTest tests[] = {
-        cmocka_unit_test(memq_frames_equal_rows),
-        cmocka_unit_test(live_input_changes_the_trajectory),
-        cmocka_unit_test(live_param_and_release),
-        cmocka_unit_test(live_ramp),
-        cmocka_unit_test(bad_controls_are_reported_and_ignored),
-        cmocka_unit_test(decimation),
+        cmocka_unit_test_setup_teardown(memq_frames_equal_rows, bus_open, bus_close),
+        cmocka_unit_test_setup_teardown(live_input_changes_the_trajectory, bus_open, bus_close),
+        cmocka_unit_test_setup_teardown(live_param_and_release, bus_open, bus_close),
+        cmocka_unit_test_setup_teardown(live_ramp, bus_open, bus_close),
+        cmocka_unit_test_setup_teardown(bad_controls_are_reported_and_ignored, bus_open, bus_close),
+        cmocka_unit_test_setup_teardown(decimation, bus_open, bus_close),
         cmocka_unit_test(event_log_in_simulation_time),
         cmocka_unit_test(bad_url_and_log_fail_at_create),
-        cmocka_unit_test(realtime_pacing_and_overruns),
+        cmocka_unit_test_setup_teardown(realtime_pacing_and_overruns, bus_open, bus_close),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
