@@ -73,11 +73,10 @@ def stiffness(d):
     return static, dynamic
 
 
-def bode(exe, sets, out):
-    """Frequency response stretch -> force of the clamped single muscle at rest."""
-    args = [str(exe), "bode", "stretch", "force", "--experiment", "ramp_hold", "--f", "0.5:100:120"]
-    for s in sets:
-        args += ["--set", s]
+def bode(exe, variant, out):
+    """Frequency response stretch -> force of the clamped single muscle at
+    rest, in one of the ramp-and-hold variants."""
+    args = [str(exe), "bode", "stretch", "force", "--variant", variant, "--f", "0.5:100:120"]
     proc = subprocess.run(args, capture_output=True, text=True)
     if proc.returncode != 0:
         sys.exit(f"reproduce: bode failed: {proc.stderr.strip()}")
@@ -148,11 +147,10 @@ def main():
            f"Fig. 5's input: position sd {np.std(pert['load']) * 1e3:.2f} mm, "
            f"velocity sd {np.std(vel) * 1e3:.1f} mm/s", a.out / "fig5_input.png")
 
-    conditions = [("Normal: both loops intact", []), ("RI loop removed", ["m.RI.gain=0"]),
-                  ("β loop removed", ["m.beta.gain=0"])]
+    ramps = [(variant, label) for run, _, variant, label in SINGLE if run.startswith("ramp_")]
     fig, (ax_m, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(7.5, 5.5))
-    for (label, sets), style in zip(conditions, ["-", "--", ":"]):
-        b = bode(single, sets, a.out / f"bode_{label.split()[0].lower()}.csv")
+    for (variant, label), style in zip(ramps, ["-", "--", ":"]):
+        b = bode(single, variant, a.out / f"bode_{variant}.csv")
         ax_m.loglog(b[:, 0], b[:, 1] / 1e3, style, label=label)
         ax_p.semilogx(b[:, 0], b[:, 3], style)
     ax_m.set_ylabel("Stiffness (N/mm)")
