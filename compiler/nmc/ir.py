@@ -119,6 +119,7 @@ class IRModel:
     states: list = field(default_factory=list)
     inputs: list = field(default_factory=list)
     lets: list = field(default_factory=list)     # dependency order
+    deriv_lets: list = field(default_factory=list)  # names of the lets x' needs, in order
     declared_outputs: list = field(default_factory=list)  # signal names
     experiments: list = field(default_factory=list)
     tables: list = field(default_factory=list)
@@ -423,24 +424,38 @@ def _quote(text: str, pos: SourcePos) -> str:
     return " ".join(p.strip() for p in parts)
 
 
+def _needed_lets(roots: list, by_name: dict) -> tuple[set, list]:
+    """The lets that the expressions roots need, transitively, and every
+    node of roots and of those lets' values."""
+    need, nodes, todo = set(), [], list(roots)
+    while todo:
+        for n in walk(todo.pop()):
+            nodes.append(n)
+            if isinstance(n, ast.Ref) and n.name in by_name and n.name not in need:
+                need.add(n.name)
+                todo.append(by_name[n.name].value)
+    return need, nodes
+
+
 def _slice_lets(ir: IRModel, errors: list) -> None:
-    """For each delay, the lets its source needs (in evaluation order) and
-    the delays evaluated within it; a delay nested in itself is an error."""
+    """The lets the derivatives need (the right-hand side computes only
+    those; output-only lets wait for the samples); for each delay, the lets
+    its source needs (in evaluation order) and the delays evaluated within
+    it; a delay nested in itself is an error."""
     by_name = {q.name: q for q in ir.lets}
     order = {q.name: i for i, q in enumerate(ir.lets)}
     inputs = {q.name for q in ir.inputs}
+    need, _ = _needed_lets([q.deriv for q in ir.states], by_name)
+    ir.deriv_lets = sorted(need, key=order.get)
     for d in ir.delays:
-        need, inner, todo = set(), set(), [d.source]
-        while todo:
-            for n in walk(todo.pop()):
-                if isinstance(n, ast.Ref) and n.name in by_name and n.name not in need:
-                    need.add(n.name)
-                    todo.append(by_name[n.name].value)
-                elif isinstance(n, DelayRef):
-                    inner.add(n.index)
-                elif isinstance(n, TableRef) or (isinstance(n, ast.Ref) and n.name in inputs) \
-                        or (isinstance(n, ast.Call) and n.func in ("step", "pulse", "ramp", "noise")):
-                    d.jumps = True
+        need, nodes = _needed_lets([d.source], by_name)
+        inner = set()
+        for n in nodes:
+            if isinstance(n, DelayRef):
+                inner.add(n.index)
+            elif isinstance(n, TableRef) or (isinstance(n, ast.Ref) and n.name in inputs) \
+                    or (isinstance(n, ast.Call) and n.func in ("step", "pulse", "ramp", "noise")):
+                d.jumps = True
         d.lets = sorted(need, key=order.get)
         d.inner = sorted(inner)
     graph = {d.index: d.inner for d in ir.delays}

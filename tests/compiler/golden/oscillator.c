@@ -70,8 +70,11 @@ static int rhs(const nm_eval *ev, double t, const double *x, double *dx)
     const double *p = ev->p;
     double u[1], v[3];
     (void)p;
+    (void)x;
+    (void)v;
     inputs_at(ev, t, u);
-    lets_at(ev, t, x, u, v);
+    V_spring = ((-P_k) * S_x);
+    V_damper = ((-P_c) * S_v);
     dx[0] = S_v;
     dx[1] = (((V_spring + V_damper) + U_force) / P_mass);
     return 0;
