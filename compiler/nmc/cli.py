@@ -143,13 +143,14 @@ def delay_audit(ir) -> str:
 def cmd_compile(args) -> int:
     ir, c = _compile(args.file)
     out = Path(args.output)
-    if out.suffix == ".c":
-        target = out
+    target = out if out.suffix == ".c" else out / f"{ir.name}.c"
+    if target.parent.exists() and not target.parent.is_dir():
+        raise DriverError(f"cannot write '{target}': '{target.parent}' is not a directory")
+    try:
         target.parent.mkdir(parents=True, exist_ok=True)
-    else:
-        out.mkdir(parents=True, exist_ok=True)
-        target = out / f"{ir.name}.c"
-    target.write_text(c)
+        target.write_text(c)
+    except OSError as e:
+        raise DriverError(f"cannot write '{target}': {e.strerror}") from None
     print(target)
     return 0
 

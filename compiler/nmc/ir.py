@@ -51,6 +51,7 @@ class Delay:
     scale: float = 1.0    # typical magnitude of x (scales a Padé state's atol)
     lets: list = field(default_factory=list)  # names of the lets x needs, in order
     inner: list = field(default_factory=list)  # delays evaluated within x (nesting)
+    states: list = field(default_factory=list)  # indices of the states x reads (inner delays' too)
     jumps: bool = False   # x depends on a stimulus or input without a state in between
 
 
@@ -445,12 +446,15 @@ def _slice_lets(ir: IRModel, errors: list) -> None:
     by_name = {q.name: q for q in ir.lets}
     order = {q.name: i for i, q in enumerate(ir.lets)}
     inputs = {q.name for q in ir.inputs}
+    state_index = {q.name: i for i, q in enumerate(ir.states)}
     need, _ = _needed_lets([q.deriv for q in ir.states], by_name)
     ir.deriv_lets = sorted(need, key=order.get)
     for d in ir.delays:
         need, nodes = _needed_lets([d.source], by_name)
-        inner = set()
+        inner, states = set(), set()
         for n in nodes:
+            if isinstance(n, ast.Ref) and n.name in state_index:
+                states.add(state_index[n.name])
             if isinstance(n, DelayRef):
                 inner.add(n.index)
             elif isinstance(n, TableRef) or (isinstance(n, ast.Ref) and n.name in inputs) \
@@ -458,6 +462,18 @@ def _slice_lets(ir: IRModel, errors: list) -> None:
                 d.jumps = True
         d.lets = sorted(need, key=order.get)
         d.inner = sorted(inner)
+        d.states = states
+    # An inner delay that is zero at run time reads the outer one's past state.
+    own = {d.index: d.states for d in ir.delays}
+    for d in ir.delays:
+        seen, todo, states = set(), list(d.inner), set(own[d.index])
+        while todo:
+            j = todo.pop()
+            if j not in seen:
+                seen.add(j)
+                states |= own[j]
+                todo += ir.delays[j].inner
+        d.states = sorted(states)
     graph = {d.index: d.inner for d in ir.delays}
     for cycle in find_cycles(graph):
         d = ir.delays[cycle[0]]

@@ -340,8 +340,9 @@ double *nm__delays_new_step(nm_delay_line *L, double t, int q, double t_oldest_n
     return L->coef + (size_t)slot * NM_DELAY_NCOEF * (size_t)L->n;
 }
 
-/* x(s) from the step polynomial that covers s (Horner in s - t_j). */
-static void interpolate(const nm_delay_line *L, double s, double *xs)
+/* The states delay i reads at s, from the step polynomial that covers s
+ * (Horner in s - t_j); the others in xs are left as they are. */
+static void interpolate(const nm_delay_line *L, int i, double s, double *xs)
 {
     int lo = 0, hi = L->count - 1;
     while (lo < hi) { /* first step that ends at or after s */
@@ -355,7 +356,10 @@ static void interpolate(const nm_delay_line *L, double s, double *xs)
     const double *c = L->coef + (size_t)slot * NM_DELAY_NCOEF * (size_t)L->n;
     double dt = s - L->t_step[slot];
     int q = L->q_step[slot];
-    for (int k = 0; k < L->n; k++) {
+    const nm_delay_info *d = &L->model->delays[i];
+    int m = d->states != NULL ? d->n_states : L->n;
+    for (int r = 0; r < m; r++) {
+        int k = d->states != NULL ? d->states[r] : r;
         double v = c[(size_t)q * (size_t)L->n + (size_t)k];
         for (int j = q - 1; j >= 0; j--)
             v = v * dt + c[(size_t)j * (size_t)L->n + (size_t)k];
@@ -462,13 +466,13 @@ double nm_delayed(const nm_eval *ev, int i, double t, const double *x)
     if (L->depth == 0) {
         xs = L->past + (size_t)i * n;
         if (L->past_version[i] != L->version || L->past_s[i] != s) {
-            interpolate(L, s, xs);
+            interpolate(L, i, s, xs);
             L->past_version[i] = L->version;
             L->past_s[i] = s;
         }
     } else {
         xs = L->scratch + (size_t)(L->depth - 1) * n;
-        interpolate(L, s, xs);
+        interpolate(L, i, s, xs);
     }
     /* The past is evaluated in the past's segment: a stimulus corner c is
      * behind s exactly when c + T is behind t, and c + T is a breakpoint. */

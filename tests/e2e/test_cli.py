@@ -69,3 +69,16 @@ def test_nmc_run_passes_arguments(tmp_path):
     rows = proc.stdout.splitlines()
     assert rows[0] == "t,x" and len(rows) == 5
     assert float(rows[-1].split(",")[1]) == pytest.approx(np.exp(-2), rel=1e-5)
+
+
+def test_nmc_compile_to_an_unwritable_place_is_one_line(tmp_path):
+    import subprocess
+    import sys
+    model = Path(__file__).resolve().parents[2] / "models" / "examples" / "decay.nm"
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    proc = subprocess.run([sys.executable, "-m", "nmc", "compile", str(model), "-o", str(blocker)],
+                          capture_output=True, text=True)
+    assert proc.returncode != 0
+    assert proc.stderr == (f"nmc: error: cannot write '{blocker}/decay.c': "
+                           f"'{blocker}' is not a directory\n")

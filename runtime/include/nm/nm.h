@@ -156,6 +156,8 @@ typedef struct nm_delay_info {
     double scale;            /* typical magnitude of x (SI): scales a Padé state's atol */
     int jumps;               /* x depends on stimuli or inputs with no state in between,
                                 so their corners + T are breakpoints */
+    int n_states;            /* the states x reads (its inner delays' too): the past is */
+    const int *states;       /* interpolated for these only; NULL: all states */
 } nm_delay_info;
 
 /** The model, filled in by generated code. Signals: states, inputs, lets, outputs. */
