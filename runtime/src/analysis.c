@@ -417,8 +417,10 @@ nm_status nm_linearise(nm_sim *sim, const int *inputs, int m_in, const int *outp
         nm_linear_free(lin);
         return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
     }
-    memcpy(lin->inputs, inputs, (size_t)m_in * sizeof *inputs);
-    memcpy(lin->outputs, outputs, (size_t)p * sizeof *outputs);
+    if (m_in > 0) /* inputs and outputs may be NULL when empty */
+        memcpy(lin->inputs, inputs, (size_t)m_in * sizeof *inputs);
+    if (p > 0)
+        memcpy(lin->outputs, outputs, (size_t)p * sizeof *outputs);
     char err[256];
     if ((lin->lapack = nm__lapack_open(err, sizeof err)) == NULL) {
         nm_linear_free(lin);
