@@ -50,14 +50,7 @@ struct nm_delay_line {
     double *t_step;
     int *q_step;
     double *coef;               /* cap * NM_DELAY_NCOEF * n */
-    /* x(t - T_i) as seen by the right-hand side, per delay, kept while the
-     * history (version) and t - T_i are the same: CVODE evaluates the
-     * right-hand side many times at one t (Newton iterations, the n + 1 of a
-     * difference Jacobian), and the past does not change between them. */
-    double *past;               /* nd * n */
-    double *past_s;             /* nd: the t - T_i each row holds */
-    unsigned long *past_version, version;
-    double *scratch;            /* (NM_DELAY_DEPTH - 1) * n: nested lookups' past states */
+    double *scratch;            /* NM_DELAY_DEPTH * n interpolated past states */
     int depth;
     /* Breakpoints: sorted sums of delays; a sum of one delay is a jump of
      * x'' (a restart), of several a jump of a higher derivative (a kink). */
@@ -206,14 +199,9 @@ nm_status nm__delays_create(nm_sim *sim, nm_delay_mode mode, int order, double t
     L->hist0_state = calloc(nd, 1);
     L->u = calloc(nd, sizeof *L->u);
     L->u_stamp = calloc(nd, sizeof *L->u_stamp);
-    L->past = calloc(nd * n + 1, sizeof *L->past);
-    L->past_s = calloc(nd + 1, sizeof *L->past_s);
-    L->past_version = calloc(nd + 1, sizeof *L->past_version);
-    L->version = 1; /* no row is valid yet */
-    L->scratch = calloc((NM_DELAY_DEPTH - 1) * n, sizeof *L->scratch);
+    L->scratch = calloc(NM_DELAY_DEPTH * n, sizeof *L->scratch);
     L->pert = calloc(nd, sizeof *L->pert);
-    if (!L->T || !L->hist0 || !L->hist0_state || !L->u || !L->u_stamp || !L->past || !L->past_s
-        || !L->past_version || !L->scratch || !L->pert)
+    if (!L->T || !L->hist0 || !L->hist0_state || !L->u || !L->u_stamp || !L->scratch || !L->pert)
         return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
     m->delay_times(sim->p, L->T);
     L->t_min = HUGE_VAL;
@@ -255,9 +243,6 @@ void nm__delays_free(nm_delay_line *L)
     free(L->shift_kink);
     free(L->shift);
     free(L->scratch);
-    free(L->past_version);
-    free(L->past_s);
-    free(L->past);
     free(L->pert);
     free(L->u_stamp);
     free(L->u);
@@ -332,7 +317,6 @@ double *nm__delays_new_step(nm_delay_line *L, double t, int q, double t_oldest_n
     }
     if (L->count == L->cap && grow(L) < 0)
         return NULL;
-    L->version++;
     int slot = (L->head + L->count) % L->cap;
     L->t_step[slot] = t;
     L->q_step[slot] = q < NM_DELAY_NCOEF - 1 ? q : NM_DELAY_NCOEF - 1;
@@ -461,19 +445,8 @@ double nm_delayed(const nm_eval *ev, int i, double t, const double *x)
                    L->model->delays[i].text, L->model->delays[i].where, NM_DELAY_DEPTH);
         return NAN;
     }
-    size_t n = (size_t)(L->n > 0 ? L->n : 1);
-    double *xs;
-    if (L->depth == 0) {
-        xs = L->past + (size_t)i * n;
-        if (L->past_version[i] != L->version || L->past_s[i] != s) {
-            interpolate(L, i, s, xs);
-            L->past_version[i] = L->version;
-            L->past_s[i] = s;
-        }
-    } else {
-        xs = L->scratch + (size_t)(L->depth - 1) * n;
-        interpolate(L, i, s, xs);
-    }
+    double *xs = L->scratch + (size_t)L->depth * (size_t)(L->n > 0 ? L->n : 1);
+    interpolate(L, i, s, xs);
     /* The past is evaluated in the past's segment: a stimulus corner c is
      * behind s exactly when c + T is behind t, and c + T is a breakpoint. */
     nm_eval past = *ev;
