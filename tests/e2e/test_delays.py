@@ -145,6 +145,15 @@ def test_delayed_step_input_and_nested_delay(models):
     assert rel_error(y, unit_dde(t, 1.0, 1.0)) < 1e-6  # T1 + T2 = 1 s
 
 
+def test_nested_delay_with_the_inner_one_zero(models):
+    """T1 = 0 at run time: the inner delay is evaluated at the outer one's
+    past state, so y' = -k y(t - T2), the unit DDE with T = T2 = 0.6 s."""
+    r = run_sim(models["delayed_input"], "--set", "T1=0", *TIGHT)
+    assert r.code == 0, r.stderr
+    t, y = r.column("t"), r.column("y")
+    assert rel_error(y, unit_dde(t, 1.0, 0.6)) < 1e-6
+
+
 def fit_mode(t, x):
     """sigma, omega of A exp(sigma t) cos(omega t + phi) fitted to (t, x)."""
     def model(t, a, sigma, omega, phi):
