@@ -36,7 +36,7 @@ class _ParenNewlines:
     `and` or `or` (no statement starts with those). ``text`` is the source
     being parsed (the contextual lexer cannot look ahead a token safely)."""
 
-    always_accept = ()
+    always_accept = ("_NL",)  # the contextual lexer must still see newlines where the grammar takes none
     text = ""
     _CONTINUES = re.compile(r"(?:[ \t]*(?:#[^\n]*)?\n)*[ \t]*(?:(?:then|else|and|or)\b|[-+*/^<>=!])")
 

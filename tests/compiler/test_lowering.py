@@ -79,3 +79,19 @@ def test_generated_c_matches_golden():
         golden.parent.mkdir(exist_ok=True)
         golden.write_text(c)
     assert c == golden.read_text(), "generated C changed; rerun with NM_UPDATE_GOLDEN=1 if intended"
+
+
+def test_a_newline_inside_parentheses_continues_the_statement():
+    ir = lower("""
+    model m
+    component c(k = 2 1/s,
+                x0 = 3) {
+      state x = x0
+      x' = -k * max(x,
+                    0)
+    }
+    a = c(k = 5 1/s)
+    """)
+    (state,) = ir.states
+    assert state.name == "a.x"
+    assert {p.name: p.value.value for p in ir.params} == {"a.k": 5.0, "a.x0": 3.0}
