@@ -274,6 +274,13 @@ def _optimisation(opt, flat, params, consts, errors) -> "Optimisation":
             lo, hi = q.lo, q.hi
         if not lo < hi:
             errors.append(NotConstant(opt.pos, f"the bounds of '{name}' are empty: [{lo:g}, {hi:g}]"))
+        elif lo < q.lo or hi > q.hi:
+            # a value there could not be set, nor its result read back with --params
+            scale = declared_scale(flat.symbols[name])
+            errors.append(NotConstant(bounds[0].pos, f"the bounds [{lo / scale:g}, {hi / scale:g}] "
+                                      f"of '{name}' reach outside its declared bounds "
+                                      f"[{q.lo / scale:g}, {q.hi / scale:g}]; widen the declaration "
+                                      f"and narrow it here"))
         vary.append((name, lo, hi))
     kind = opt.objective[0]
     experiment, signal, data = None, None, ([], [])

@@ -240,8 +240,13 @@ static nm_status rest(nm_point *pt, double *x, double *residual)
         return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
     }
     memcpy(trial, x, (size_t)m->n_state * sizeof *trial);
-    if (kinsol_polish(pt, trial) == 0 && residual_norm(pt, trial, &worst) <= NM_REST_TOL) {
-        memcpy(x, trial, (size_t)m->n_state * sizeof *x);
+    /* The residual decides, not KINSOL's verdict: from a start already at
+     * rest, its line search fails on the rounding noise of f(x). */
+    kinsol_polish(pt, trial);
+    const double *at_rest = residual_norm(pt, trial, &worst) <= NM_REST_TOL ? trial
+                          : residual_norm(pt, x, &worst) <= NM_REST_TOL ? x : NULL;
+    if (at_rest != NULL) {
+        memmove(x, at_rest, (size_t)m->n_state * sizeof *x);
         *residual = residual_norm(pt, x, &worst);
         free(trial);
         return NM_OK;

@@ -290,6 +290,7 @@ nm_status nm_optimise_with(nm_sim *sim, const char *name, int maxeval, int start
     if ((int)alg < 0)
         return nm__fail(sim, NM_ERR_USAGE, "optimise %s: NLopt has no algorithm '%s'", o->name,
                         o->algorithm);
+    int from_params = local || o->algorithm[0] == 'L'; /* LN_..., LD_...: a local algorithm */
     if (o->objective != NM_OBJ_MRE && o->experiment >= 0) {
         nm_status st = nm_sim_select(sim, m->experiments[o->experiment].name);
         if (st == NM_OK)
@@ -319,6 +320,9 @@ nm_status nm_optimise_with(nm_sim *sim, const char *name, int maxeval, int start
         uint64_t rng = (uint64_t)o->seed * 0x100000001B3ull + (uint64_t)k;
         for (int j = 0; j < n; j++)
             x[j] = o->lo[j] + uniform(&rng) * (o->hi[j] - o->lo[j]);
+        if (k == 0 && from_params) /* a local search polishes the params it is given */
+            for (int j = 0; j < n; j++)
+                x[j] = fmin(fmax(nm_sim_param(sim, m->params[o->vary[j]].name), o->lo[j]), o->hi[j]);
         nlopt_srand((unsigned long)o->seed + (unsigned long)k); /* reproducible stochastic search */
         double f = HUGE_VAL;
         nlopt_result res = NLOPT_SUCCESS;

@@ -271,6 +271,16 @@ CASES = [
      }
      """,
      "m.nm:4:8: error: param 'Kp' has no bounds; declare them (param Kp = ... in [lo, hi]) or give them here (vary Kp in [lo, hi])"),
+    ("vary bounds wider than the declared ones",
+     """
+     model m
+     param Kp = 1 N/m in [0, 2]
+     optimise o {
+       vary Kp in [-2, 2]
+       minimise mre
+     }
+     """,
+     "m.nm:4:15: error: the bounds [-2, 2] of 'Kp' reach outside its declared bounds [0, 2]; widen the declaration and narrow it here"),
     ("objective over an unknown experiment",
      """
      model m

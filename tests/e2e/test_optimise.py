@@ -105,16 +105,44 @@ def test_unknown_optimisation(double_root):
     assert r.stderr.strip() == "error: unknown optimisation 'nope' (the model has 'double_root', ...)"
 
 
-def test_stance_reproduces_the_seed_table3_pattern():
-    """shared/seeds/001: delayed negative feedback cannot stabilise
-    (MRE > 0), without the delay it clearly can. (Short searches, one start;
-    the sign-free one needs its full 1500 evaluations in a space 16 times
-    larger; docs/optimisation.md has the full runs.)"""
+def test_stance_skeleton_under_torque_control_has_the_seed_mre(nmc_build):
+    """Table 1's skeleton under constant joint torques: the seed's Table 3
+    gives MRE(OL_T) = +17.49 1/s (the value is given to 0.01)."""
+    exe = nmc_build(HERE / "models" / "stance_torque.nm")
+    r = run_sim(exe, "eig")
+    assert r.code == 0, r.stderr
+    mre = float(r.stdout.split("MRE ")[1].split()[0])
+    assert mre == pytest.approx(17.49, abs=0.01)
+
+
+def test_stance_rests_in_its_reference_posture_for_any_gain():
+    """The resting stimulations hold the posture whatever the gains; with a
+    velocity gain the residual at that exact rest is rounding noise above
+    KINSOL's tolerance, which must not count as failing."""
     exe = BUILD / "models" / "stance"
-    short = ("--starts", "1", "--maxeval", "400")
-    negative = result(run_sim(exe, "optimise", "negative", *short))["best"]
-    any_sign = result(run_sim(exe, "optimise", "any_sign", "--starts", "1"))["best"]
+    r = run_sim(exe, "equilibrium", "--set", "Kv_ham=20", "--set", "Kl_sol=-5")
+    assert r.code == 0, r.stderr
+    rows = {row[0]: float(row[2]) for row in (line.split(",") for line in r.stdout.splitlines()[2:])}
+    assert rows["body.phi1"] == pytest.approx(1.46, abs=1e-12)
+    assert rows["body.x_com"] == pytest.approx(0.0355, abs=5e-4)  # 18 % of a foot, as the seed's
+
+
+def test_stance_reproduces_the_seed_table3_pattern(tmp_path):
+    """shared/seeds/001, Table 3: delayed negative feedback cannot stabilise
+    (MRE > 0); at its optimum some gains sit at zero, and allowing positive
+    feedback from there lowers the MRE; without the delay it clearly
+    stabilises. Short searches; docs/optimisation.md has the full runs."""
+    exe = BUILD / "models" / "stance"
+    short = ("--starts", "1", "--maxeval", "1500")
+    negative = tmp_path / "negative.json"
+    negative.write_text(run_sim(exe, "optimise", "negative", *short).stdout)
+    stalled = tmp_path / "stalled.json"
+    stalled.write_text(run_sim(exe, "optimise", "polish_negative", "--params", negative).stdout)
+    floor = result(run_sim(exe, "optimise", "polish_negative", "--params", stalled))
+    any_sign = result(run_sim(exe, "optimise", "polish", "--params", stalled))
     no_delay = result(run_sim(exe, "optimise", "negative", "--set", "T=0", *short))["best"]
-    assert negative > 0.03
-    assert any_sign <= negative + 1e-3          # more freedom never hurts the optimum
+    assert floor["best"] > 0.5
+    assert min(floor["params"].values()) == 0          # a gain held at its bound
+    assert any_sign["best"] < floor["best"] - 0.01  # where no search of gains >= 0 goes lower
+    assert min(any_sign["params"].values()) < 0       # ... which turns positive
     assert no_delay < -0.5
