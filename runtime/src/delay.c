@@ -578,11 +578,15 @@ void nm__delays_rest(nm_delay_line *L, const nm_eval *ev, const double *x, doubl
     }
 }
 
+/* A filter state's scale: its delayed quantity's, over the state's weight in
+ * the filter's output (up to 1e4 at N = 8). A step or an error of that size
+ * then moves the delayed value by about the quantity's scale, for
+ * linearisation steps as for CVODE's absolute tolerance. */
 double nm__delays_state_scale(const nm_delay_line *L, int k)
 {
     if (L == NULL || L->order <= 0)
         return 1.0;
-    return L->model->delays[k / L->order].scale;
+    return L->model->delays[k / L->order].scale / fmax(fabs(L->c[k % L->order]), 1.0);
 }
 
 int nm__delays_count(const nm_delay_line *L)

@@ -327,8 +327,17 @@ nm_status nm_optimise_with(nm_sim *sim, const char *name, int maxeval, int start
         double f = HUGE_VAL;
         nlopt_result res = NLOPT_SUCCESS;
         st = run_phase(&r, alg, o->maxeval, x, &f, &res);
-        if (st == NM_OK && global) /* a local polish: CRS2 finds the basin, Sbplx the floor */
-            st = run_phase(&r, NLOPT_LN_SBPLX, o->maxeval / 4 + 50, x, &f, &res);
+        /* Local polishes: CRS2 finds the basin, Sbplx the floor. Sbplx is
+         * restarted while it improves (a restart renews its step sizes,
+         * which have shrunk in a narrow valley), within maxeval more. */
+        for (int budget = o->maxeval; st == NM_OK && global && budget > 0;) {
+            long before = r.evals;
+            double f_before = f;
+            st = run_phase(&r, NLOPT_LN_SBPLX, budget, x, &f, &res);
+            budget -= (int)(r.evals - before);
+            if (!(f < f_before - 1e-9 * fabs(f_before)))
+                break;
+        }
         if (st != NM_OK)
             break;
         report(&r, 1);

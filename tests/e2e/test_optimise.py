@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from conftest import BUILD, run_sim
@@ -146,3 +147,38 @@ def test_stance_reproduces_the_seed_table3_pattern(tmp_path):
     assert any_sign["best"] < floor["best"] - 0.01  # where no search of gains >= 0 goes lower
     assert min(any_sign["params"].values()) < 0       # ... which turns positive
     assert no_delay < -0.5
+
+def mre_of(exe, *args):
+    r = run_sim(exe, "eig", *args)
+    assert r.code == 0, r.stderr
+    return float(r.stdout.split("MRE ")[1].split()[0])
+
+
+def test_stance_gains_of_either_sign_at_the_edge_hold_with_exact_delays():
+    """Gains that an either-sign search found barely stable (Padé 5): the MRE
+    does not move with the Padé order (a filter state's linearisation step is
+    sized by its weight in the filter's output: at N = 8 that weight is 1e4,
+    and the old step gave MRE +78 1/s), and the nonlinear model with exact
+    delays, nudged, first drifts and then returns, as an eigenvalue of
+    -0.25 1/s says."""
+    exe = BUILD / "models" / "stance"
+    gains = HERE / "models" / "stance_any_sign_gains.json"
+    mre = {n: mre_of(exe, "--delays", f"pade:{n}", "--params", gains) for n in (5, 6, 8)}
+    assert mre[5] == pytest.approx(-0.25, abs=0.01)
+    assert mre[6] == pytest.approx(mre[5], abs=1e-4)
+    assert mre[8] == pytest.approx(mre[5], abs=1e-4)
+    t, ankle = nudged(exe, gains)
+    peak = np.abs(ankle).max()
+    assert 2 < t[np.abs(ankle).argmax()] < 7      # the slow mode (0.04 Hz) peaks ...
+    assert abs(ankle[-1]) < 0.9 * peak             # ... and decays by the end
+    assert peak < 1e-3                             # small: the linear regime
+    # the optimum of negative feedback (MRE +1.3 1/s), nudged alike, grows
+    _, grows = nudged(exe, HERE / "models" / "stance_negative_gains.json")
+    assert np.abs(grows[-100:]).max() > 100 * np.abs(grows[:100]).max()
+
+
+def nudged(exe, gains):
+    """Time and ankle angle of the nudge experiment (exact delays)."""
+    r = run_sim(exe, "--experiment", "nudge", "--params", gains, "--record", "body.ankle")
+    assert r.code == 0, r.stderr
+    return r.column("t"), r.column("body.ankle")
