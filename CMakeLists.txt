@@ -12,7 +12,7 @@ if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE RelWithDebInfo)
 endif()
 
-option(NM_SANITIZE "Build with AddressSanitizer and UBSan (runtime tests only)" OFF)
+option(NM_SANITIZE "Build with AddressSanitizer and UBSan (runtime tests and a few generated models)" OFF)
 option(NM_BUILD_MODELS "Compile the models under models/ and run the Python suites" ON)
 if(NM_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
@@ -30,4 +30,12 @@ if(NM_BUILD_MODELS)
   include(cmake/nm_add_model.cmake)
   add_subdirectory(models)
   add_subdirectory(tests)
+endif()
+if(NM_SANITIZE)
+  # Generated simulators linked against this sanitized libnmrt, run through
+  # simulation, analysis and a threaded optimisation.
+  add_test(NAME sanitized_models COMMAND ${Python3_EXECUTABLE} -m pytest -q -p no:cacheprovider
+           ${CMAKE_SOURCE_DIR}/tests/sanitized)
+  set_tests_properties(sanitized_models PROPERTIES LABELS runtime TIMEOUT 600 ENVIRONMENT
+    "NM_BUILD_DIR=${CMAKE_BINARY_DIR};PYTHONPATH=${CMAKE_SOURCE_DIR}/compiler;PYTHONDONTWRITEBYTECODE=1")
 endif()

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Every test: set-up, then one build with ctest (cmocka runtime tests, the
 # compiler's pytest suites, end-to-end model runs), then the runtime tests
-# again in a second configuration under AddressSanitizer and UBSan.
+# and a few generated models again in a second configuration under
+# AddressSanitizer and UBSan.
 set -euo pipefail
 repo=$(cd "$(dirname "$0")/.." && pwd)
 cd "$repo"

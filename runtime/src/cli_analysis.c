@@ -18,7 +18,7 @@
 
 typedef struct an_args {
     const char *inputs, *outputs, *format, *position, *torque, *freq, *delta;
-    const char *maxeval, *starts, *seed;
+    const char *maxeval, *starts, *seed, *threads;
     const char *pos[2];          /* bode IN OUT */
     int n_pos;
     char **rest;                 /* the common flags, for nm__cli_configure */
@@ -32,13 +32,13 @@ static int split_args(int argc, char **argv, an_args *a)
 {
     static const char *const own[] = {"--inputs", "--outputs", "--format", "--position",
                                       "--torque", "--f", "--delta", "--maxeval", "--starts",
-                                      "--seed"};
+                                      "--seed", "--threads"};
     a->rest[a->n_rest++] = argv[0];
     for (int i = 1; i < argc; i++) {
         const char *arg = argv[i], *eq = strchr(arg, '=');
         size_t len = eq ? (size_t)(eq - arg) : strlen(arg);
         int k = -1;
-        for (int j = 0; j < 10; j++)
+        for (int j = 0; j < (int)(sizeof own / sizeof own[0]); j++)
             if (strlen(own[j]) == len && strncmp(own[j], arg, len) == 0)
                 k = j;
         if (k < 0 && arg[0] != '-') {
@@ -58,7 +58,8 @@ static int split_args(int argc, char **argv, an_args *a)
         if (value == NULL)
             return fail(2, "option '%s' needs a value", own[k]);
         const char **slot[] = {&a->inputs, &a->outputs, &a->format, &a->position, &a->torque,
-                               &a->freq, &a->delta, &a->maxeval, &a->starts, &a->seed};
+                               &a->freq, &a->delta, &a->maxeval, &a->starts, &a->seed,
+                               &a->threads};
         *slot[k] = value;
     }
     return 0;
@@ -545,9 +546,10 @@ static int cmd_optimise(nm_sim *sim, const an_args *a)
 {
     if (a->n_pos != 1)
         return fail(2, "optimise needs the name of an optimise block: optimise NAME");
-    long v[3] = {0, 0, -1};
-    const char *text[3] = {a->maxeval, a->starts, a->seed}, *flag[3] = {"--maxeval", "--starts", "--seed"};
-    for (int k = 0; k < 3; k++) {
+    long v[4] = {0, 0, -1, 0};
+    const char *text[4] = {a->maxeval, a->starts, a->seed, a->threads};
+    const char *flag[4] = {"--maxeval", "--starts", "--seed", "--threads"};
+    for (int k = 0; k < 4; k++) {
         if (text[k] == NULL)
             continue;
         char *end;
@@ -555,7 +557,8 @@ static int cmd_optimise(nm_sim *sim, const an_args *a)
         if (*end != '\0' || end == text[k] || v[k] < (k == 2 ? 0 : 1) || v[k] > 100000000)
             return fail(2, "%s: expected a whole number, got '%s'", flag[k], text[k]);
     }
-    nm_status st = nm_optimise_with(sim, a->pos[0], (int)v[0], (int)v[1], v[2], stdout, stderr);
+    nm_status st = nm_optimise_with(sim, a->pos[0], (int)v[0], (int)v[1], v[2], (int)v[3], stdout,
+                                    stderr);
     if (st == NM_OK)
         return 0;
     return fail(st == NM_ERR_NAME || st == NM_ERR_USAGE ? 2 : 1, "%s", nm_sim_error(sim));

@@ -37,6 +37,10 @@ struct nm_sim {
     char error[NM_ERRLEN];
 };
 
+/* A new handle with src's params, experiment, settings and recording (not
+ * its transient analysis hooks): for work on another thread. NULL: no memory. */
+nm_sim *nm__sim_clone(const nm_sim *src);
+
 /* Leave a one-line, printf-formatted reason on sim; returns status. */
 nm_status nm__fail(nm_sim *sim, nm_status status, const char *fmt, ...)
 #if defined(__GNUC__)

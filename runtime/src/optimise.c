@@ -7,10 +7,12 @@
  * as a large penalty and the search goes on.
  */
 #include <math.h>
+#include <pthread.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <unistd.h>
 
 #include <nlopt.h>
 
@@ -19,13 +21,22 @@
 /* The objective of a failed evaluation. */
 #define NM_PENALTY 1e10
 
-typedef struct opt_run {
-    nm_sim *sim;
+/* What the starts share, under lock: the progress and the log. */
+typedef struct opt_shared {
+    pthread_mutex_t lock;
     const nm_optimisation *o;
     FILE *log;
     long evals, failures;
     double best, t0, last_report;
-    int start, starts;
+    int starts, done;
+} opt_shared;
+
+/* One thread's search: its own simulation and objective's accumulators. */
+typedef struct opt_run {
+    nm_sim *sim;
+    const nm_optimisation *o;
+    opt_shared *sh;
+    long evals;
     /* functional objectives: what the sink accumulates */
     double acc, t_prev, v_prev;
     long rows;
@@ -172,34 +183,39 @@ static double objective_at(opt_run *r, const double *x)
     return o->objective == NM_OBJ_FIT ? fit_error(r) : r->acc;
 }
 
-static void report(opt_run *r, int force)
+/* Progress on the log, every 2 s or when forced; the caller holds the lock. */
+static void report(opt_shared *sh, int force)
 {
     double now = wall();
-    if (r->log == NULL || (!force && now - r->last_report < 2.0))
+    if (sh->log == NULL || (!force && now - sh->last_report < 2.0))
         return;
-    r->last_report = now;
-    fprintf(r->log, "optimise %s: start %d/%d, %ld evaluations, best %.10g, %.1f s\n", r->o->name,
-            r->start + 1, r->starts, r->evals, r->best, now - r->t0);
-    fflush(r->log);
+    sh->last_report = now;
+    fprintf(sh->log, "optimise %s: %d/%d starts done, %ld evaluations, best %.10g, %.1f s\n",
+            sh->o->name, sh->done, sh->starts, sh->evals, sh->best, now - sh->t0);
+    fflush(sh->log);
 }
 
 static double nlopt_objective(unsigned n, const double *x, double *grad, void *data)
 {
     opt_run *r = data;
+    opt_shared *sh = r->sh;
     (void)n, (void)grad;
     double f = objective_at(r, x);
     r->evals++;
+    pthread_mutex_lock(&sh->lock);
+    sh->evals++;
     if (!isfinite(f)) {
-        if (r->log != NULL && r->failures < 5)
-            fprintf(r->log, "optimise %s: evaluation %ld failed (%s); counted as %g\n",
-                    r->o->name, r->evals, nm_sim_error(r->sim)[0] ? nm_sim_error(r->sim) : "not finite",
+        if (sh->log != NULL && sh->failures < 5)
+            fprintf(sh->log, "optimise %s: evaluation %ld failed (%s); counted as %g\n",
+                    r->o->name, sh->evals, nm_sim_error(r->sim)[0] ? nm_sim_error(r->sim) : "not finite",
                     NM_PENALTY);
-        r->failures++;
+        sh->failures++;
         f = NM_PENALTY;
     }
-    if (f < r->best)
-        r->best = f;
-    report(r, 0);
+    if (f < sh->best)
+        sh->best = f;
+    report(sh, 0);
+    pthread_mutex_unlock(&sh->lock);
     return f;
 }
 
@@ -253,13 +269,114 @@ static void json_params(FILE *out, const nm_model *m, const nm_optimisation *o, 
     fprintf(out, "}");
 }
 
+/* Every start's results, by start; threads take starts k = first, first +
+ * step, ..., so each start's search is the same whichever thread runs it. */
+typedef struct opt_starts {
+    const nm_optimisation *o;
+    opt_shared *sh;
+    nlopt_algorithm alg;
+    int global, n_starts;
+    const double *x0;          /* start 0's point (a local search's given params), or NULL */
+    double *x, *f;             /* n_starts x n_vary points, n_starts objectives */
+    nlopt_result *res;
+    long *evals;
+} opt_starts;
+
+typedef struct opt_worker {
+    opt_starts *all;
+    opt_run run;
+    int first, step;
+    nm_status st;
+} opt_worker;
+
+static void *run_starts(void *arg)
+{
+    opt_worker *w = arg;
+    opt_starts *all = w->all;
+    const nm_optimisation *o = all->o;
+    int n = o->n_vary;
+    for (int k = w->first; w->st == NM_OK && k < all->n_starts; k += w->step) {
+        double *x = all->x + (size_t)k * (size_t)n, f = HUGE_VAL;
+        if (k > 0 || all->x0 == NULL) {
+            uint64_t rng = (uint64_t)o->seed * 0x100000001B3ull + (uint64_t)k;
+            for (int j = 0; j < n; j++)
+                x[j] = o->lo[j] + uniform(&rng) * (o->hi[j] - o->lo[j]);
+        }
+        nlopt_srand((unsigned long)o->seed + (unsigned long)k); /* NLopt's generator is per thread */
+        nlopt_result res = NLOPT_SUCCESS;
+        long evals0 = w->run.evals;
+        w->st = run_phase(&w->run, all->alg, o->maxeval, x, &f, &res);
+        /* Local polishes: CRS2 finds the basin, Sbplx the floor. Sbplx is
+         * restarted while it improves (a restart renews its step sizes,
+         * which have shrunk in a narrow valley), within maxeval more. */
+        for (int budget = o->maxeval; w->st == NM_OK && all->global && budget > 0;) {
+            long before = w->run.evals;
+            double f_before = f;
+            w->st = run_phase(&w->run, NLOPT_LN_SBPLX, budget, x, &f, &res);
+            budget -= (int)(w->run.evals - before);
+            if (!(f < f_before - 1e-9 * fabs(f_before)))
+                break;
+        }
+        all->f[k] = f;
+        all->res[k] = res;
+        all->evals[k] = w->run.evals - evals0;
+        pthread_mutex_lock(&all->sh->lock);
+        all->sh->done++;
+        report(all->sh, 1);
+        pthread_mutex_unlock(&all->sh->lock);
+    }
+    return NULL;
+}
+
+/* Run every start on `threads` threads: one on sim itself, or each on its
+ * own copy of it. The first failure (by thread) is left on sim. */
+static nm_status run_all(nm_sim *sim, opt_starts *all, int threads)
+{
+    opt_worker *w = calloc((size_t)threads, sizeof *w);
+    pthread_t *tid = calloc((size_t)threads, sizeof *tid);
+    int started = 0;
+    nm_status st = (w && tid) ? NM_OK : nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    for (int i = 0; st == NM_OK && i < threads; i++) {
+        w[i] = (opt_worker){.all = all, .first = i, .step = threads};
+        w[i].run = (opt_run){.sim = threads == 1 ? sim : nm__sim_clone(sim), .o = all->o, .sh = all->sh};
+        if (w[i].run.sim == NULL)
+            st = nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    }
+    if (st == NM_OK && threads == 1) {
+        run_starts(&w[0]);
+        started = 1;
+    } else if (st == NM_OK) {
+        for (; started < threads; started++)
+            if (pthread_create(&tid[started], NULL, run_starts, &w[started]) != 0) {
+                st = nm__fail(sim, NM_ERR_MEMORY, "cannot start a thread for the search");
+                break;
+            }
+        for (int i = 0; i < started; i++)
+            pthread_join(tid[i], NULL);
+    }
+    for (int i = 0; st == NM_OK && i < started; i++)
+        if (w[i].st != NM_OK)
+            st = w[i].run.sim == sim ? w[i].st : nm__fail(sim, w[i].st, "%s", nm_sim_error(w[i].run.sim));
+    if (st == NM_OK && threads > 1) /* why evaluations failed, if all did */
+        nm__format(sim->error, sizeof sim->error, "%s", nm_sim_error(w[0].run.sim));
+    for (int i = 0; w != NULL && i < threads; i++) {
+        free(w[i].run.fit_t);
+        free(w[i].run.fit_v);
+        if (w[i].run.sim != sim)
+            nm_sim_destroy(w[i].run.sim);
+    }
+    free(w);
+    free(tid);
+    return st;
+}
+
 nm_status nm_optimise(nm_sim *sim, const char *name, FILE *out, FILE *log)
 {
-    return nm_optimise_with(sim, name, 0, 0, -1, out, log);
+    return nm_optimise_with(sim, name, 0, 0, -1, 0, out, log);
 }
 
 nm_status nm_optimise_with(nm_sim *sim, const char *name, int maxeval, int starts, long seed,
-                           FILE *out, FILE *log)
+                           int threads, FILE *out, FILE *log)
 {
     const nm_model *m = sim->model;
     const nm_optimisation *found = NULL;
@@ -303,77 +420,72 @@ nm_status nm_optimise_with(nm_sim *sim, const char *name, int maxeval, int start
     if (o->objective == NM_OBJ_MRE || o->has_constraint)
         nm_sim_set_delays(sim, NM_DELAY_PADE, o->pade_order);
 
-    opt_run r = {0};
-    r.sim = sim, r.o = o, r.log = log, r.t0 = wall(), r.starts = o->starts > 0 ? o->starts : 1;
-    int n = o->n_vary;
-    double *x = malloc(((size_t)n + 1) * sizeof *x), *best_x = malloc(((size_t)n + 1) * sizeof *best_x);
+    int K = o->starts > 0 ? o->starts : 1, n = o->n_vary;
+    opt_shared sh = {.o = o, .log = log, .best = HUGE_VAL, .t0 = wall(), .starts = K};
+    pthread_mutex_init(&sh.lock, NULL);
+    opt_starts all = {.o = o, .sh = &sh, .alg = alg, .global = global, .n_starts = K};
+    all.x = calloc((size_t)K * (size_t)n + 1, sizeof *all.x);
+    all.f = calloc((size_t)K, sizeof *all.f);
+    all.res = calloc((size_t)K, sizeof *all.res);
+    all.evals = calloc((size_t)K, sizeof *all.evals);
+    nm_status st = (all.x && all.f && all.res && all.evals) ? NM_OK
+                                                           : nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    if (st == NM_OK && from_params) { /* a local search polishes the params it is given */
+        all.x0 = all.x; /* start 0's slot, filled here */
+        for (int j = 0; j < n; j++)
+            all.x[j] = fmin(fmax(nm_sim_param(sim, m->params[o->vary[j]].name), o->lo[j]), o->hi[j]);
+    }
+    if (threads <= 0) {
+        long cpus = sysconf(_SC_NPROCESSORS_ONLN);
+        threads = cpus > 0 ? (int)cpus : 1;
+    }
+    if (threads > K)
+        threads = K;
+    if (st == NM_OK)
+        st = run_all(sim, &all, threads);
+
     double best = HUGE_VAL;
-    nlopt_result best_res = NLOPT_SUCCESS;
-    nm_status st = (x && best_x) ? NM_OK : nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    int best_k = -1;
     fprintf(out, "{\n  \"model\": \"%s\",\n  \"optimisation\": \"%s\",\n  \"algorithm\": \"%s\",\n",
             m->name, o->name, global ? "GN_CRS2_LM + LN_SBPLX" : nlopt_algorithm_name(alg));
     fprintf(out, "  \"starts\": [");
-    for (int k = 0; st == NM_OK && k < r.starts; k++) {
-        r.start = k;
-        r.best = HUGE_VAL;
-        long evals0 = r.evals;
-        uint64_t rng = (uint64_t)o->seed * 0x100000001B3ull + (uint64_t)k;
-        for (int j = 0; j < n; j++)
-            x[j] = o->lo[j] + uniform(&rng) * (o->hi[j] - o->lo[j]);
-        if (k == 0 && from_params) /* a local search polishes the params it is given */
-            for (int j = 0; j < n; j++)
-                x[j] = fmin(fmax(nm_sim_param(sim, m->params[o->vary[j]].name), o->lo[j]), o->hi[j]);
-        nlopt_srand((unsigned long)o->seed + (unsigned long)k); /* reproducible stochastic search */
-        double f = HUGE_VAL;
-        nlopt_result res = NLOPT_SUCCESS;
-        st = run_phase(&r, alg, o->maxeval, x, &f, &res);
-        /* Local polishes: CRS2 finds the basin, Sbplx the floor. Sbplx is
-         * restarted while it improves (a restart renews its step sizes,
-         * which have shrunk in a narrow valley), within maxeval more. */
-        for (int budget = o->maxeval; st == NM_OK && global && budget > 0;) {
-            long before = r.evals;
-            double f_before = f;
-            st = run_phase(&r, NLOPT_LN_SBPLX, budget, x, &f, &res);
-            budget -= (int)(r.evals - before);
-            if (!(f < f_before - 1e-9 * fabs(f_before)))
-                break;
-        }
-        if (st != NM_OK)
-            break;
-        report(&r, 1);
+    for (int k = 0; st == NM_OK && k < K; k++) {
         fprintf(out, "%s\n    {\"start\": %d, \"objective\": %.17g, \"evaluations\": %ld, "
-                "\"result\": \"%s\", \"params\": ", k ? "," : "", k + 1, f, r.evals - evals0,
-                nlopt_result_to_string(res));
-        json_params(out, m, o, x);
+                "\"result\": \"%s\", \"params\": ", k ? "," : "", k + 1, all.f[k], all.evals[k],
+                nlopt_result_to_string(all.res[k]));
+        json_params(out, m, o, all.x + (size_t)k * (size_t)n);
         fprintf(out, "}");
-        if (f < best) {
-            best = f;
-            best_res = res;
-            memcpy(best_x, x, (size_t)n * sizeof *x);
+        if (all.f[k] < best) {
+            best = all.f[k];
+            best_k = k;
         }
     }
     fprintf(out, "\n  ]");
     double constraint_value = NAN;
-    if (st == NM_OK) {
+    if (st == NM_OK && best_k >= 0) {
+        const double *best_x = all.x + (size_t)best_k * (size_t)n;
         for (int j = 0; j < n; j++) /* leave the simulation at the best params */
             nm_sim_set(sim, m->params[o->vary[j]].name, best_x[j]);
-        if (o->has_constraint)
+        if (o->has_constraint) {
+            opt_run r = {.sim = sim, .o = o, .sh = &sh};
             constraint_value = mre_at(&r);
+        }
         static const char *const kinds[] = {"mre", "integral", "max", "final", "fit"};
         fprintf(out, ",\n  \"objective\": \"%s\",\n  \"best\": %.17g,\n  \"result\": \"%s\",\n"
                 "  \"evaluations\": %ld,\n  \"failed_evaluations\": %ld,\n  \"seconds\": %.3f,\n"
-                "  \"params\": ", kinds[o->objective], best, nlopt_result_to_string(best_res),
-                r.evals, r.failures, wall() - r.t0);
+                "  \"params\": ", kinds[o->objective], best, nlopt_result_to_string(all.res[best_k]),
+                sh.evals, sh.failures, wall() - sh.t0);
         json_params(out, m, o, best_x);
         fprintf(out, "\n}\n");
     } else {
         fprintf(out, "\n}\n");
     }
     fflush(out);
-    free(x);
-    free(best_x);
-    free(r.fit_t);
-    free(r.fit_v);
+    free(all.x);
+    free(all.f);
+    free(all.res);
+    free(all.evals);
+    pthread_mutex_destroy(&sh.lock);
     nm_sim_set_delays(sim, mode, order);
     if (st == NM_OK && o->has_constraint && !(constraint_value < o->constraint))
         st = nm__fail(sim, NM_ERR_SOLVER, "optimise %s: the constraint mre < %g cannot be met: "

@@ -88,6 +88,37 @@ nm_sim *nm_sim_create(const nm_model *model)
     return sim;
 }
 
+nm_sim *nm__sim_clone(const nm_sim *src)
+{
+    nm_sim *sim = nm_sim_create(src->model);
+    if (sim == NULL)
+        return NULL;
+    size_t np = src->model->n_param > 0 ? (size_t)src->model->n_param : 1;
+    memcpy(sim->p, src->p, np * sizeof *sim->p);
+    memcpy(sim->user_value, src->user_value, np * sizeof *sim->user_value);
+    memcpy(sim->given, src->given, np);
+    memcpy(sim->user_given, src->user_given, np);
+    sim->experiment = src->experiment;
+    sim->t_end_user = src->t_end_user;
+    sim->sample_user = src->sample_user;
+    sim->rtol = src->rtol;
+    sim->atol = src->atol;
+    sim->delay_mode = src->delay_mode;
+    sim->pade_order = src->pade_order;
+    sim->start_equilibrium = src->start_equilibrium;
+    sim->record_user = src->record_user;
+    if (src->n_record > 0) {
+        sim->record = malloc((size_t)src->n_record * sizeof *sim->record);
+        if (sim->record == NULL) {
+            nm_sim_destroy(sim);
+            return NULL;
+        }
+        memcpy(sim->record, src->record, (size_t)src->n_record * sizeof *sim->record);
+        sim->n_record = src->n_record;
+    }
+    return sim;
+}
+
 void nm_sim_destroy(nm_sim *sim)
 {
     if (sim == NULL)

@@ -45,6 +45,16 @@ def test_same_seed_same_result_bit_for_bit(double_root):
     assert len(values) > 1           # independent starts spread (60 evaluations each)
 
 
+def test_threads_do_not_change_the_result(double_root):
+    """Starts run on threads, each with its own copy of the simulation: one
+    thread or three, the JSON is the same bit for bit."""
+    one = result(run_sim(double_root, "optimise", "spread", "--threads", "1"))
+    three = result(run_sim(double_root, "optimise", "spread", "--threads", "3"))
+    for r in (one, three):
+        r.pop("seconds")
+    assert one == three
+
+
 def test_different_seeds_differ(double_root, tmp_path):
     model = tmp_path / "m.nm"
     text = (HERE / "models" / "opt_double_root.nm").read_text()

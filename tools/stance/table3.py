@@ -2,7 +2,7 @@
 """Reproduce Table 3 of shared/seeds/001_*.txt with models/stance/stance.nm:
 the open-loop MRE, then the optimised MRE of delayed negative, delayed
 either-sign and undelayed feedback, five starts each (the model's optimise
-blocks, two at a time). Writes every result's JSON to OUT_DIR and prints the
+blocks; each runs its starts on every CPU). Writes every result's JSON to OUT_DIR and prints the
 table side by side with the seed's. Takes about 12 minutes on two cores.
 
 Usage: table3.py BUILD_DIR OUT_DIR
@@ -11,7 +11,6 @@ import argparse
 import json
 import subprocess
 import sys
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
@@ -44,9 +43,7 @@ def main() -> None:
     a = ap.parse_args()
     exe = a.build / "models" / "stance"
     a.out.mkdir(parents=True, exist_ok=True)
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        jobs = {name: pool.submit(optimise, exe, a.out, name, args) for name, _, _, args in RUNS}
-        results = {name: job.result() for name, job in jobs.items()}
+    results = {name: optimise(exe, a.out, name, args) for name, _, _, args in RUNS}
     torque = a.out / "stance_torque"  # the skeleton alone, under constant joint torques
     subprocess.run([sys.executable, "-m", "nmc", "build", str(REPO / "tests" / "e2e" / "models"
                     / "stance_torque.nm"), "-o", str(torque)], check=True, capture_output=True)

@@ -405,9 +405,14 @@ nm_status nm_static_stiffness(nm_sim *sim, const nm_linear *lin, const int *posi
  * params. A failed evaluation counts as a large penalty.
  */
 nm_status nm_optimise(nm_sim *sim, const char *name, FILE *out, FILE *log);
-/** As nm_optimise with the block's maxeval, starts and seed replaced where > 0 (>= 0 for seed). */
+/**
+ * As nm_optimise with the block's maxeval, starts and seed replaced where > 0
+ * (>= 0 for seed). The starts run on `threads` threads (0: one per CPU, at
+ * most one per start), each with its own copy of sim; the result does not
+ * depend on how many.
+ */
 nm_status nm_optimise_with(nm_sim *sim, const char *name, int maxeval, int starts, long seed,
-                           FILE *out, FILE *log);
+                           int threads, FILE *out, FILE *log);
 /** Set the params of the "params" object of a JSON file (as nm_optimise writes). */
 nm_status nm_sim_load_params(nm_sim *sim, const char *path);
 /** --start equilibrium: runs begin at the equilibrium, delays' histories filled with it. */
