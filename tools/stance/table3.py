@@ -3,7 +3,7 @@
 the open-loop MRE, then the optimised MRE of delayed negative, delayed
 either-sign and undelayed feedback, five starts each (the model's optimise
 blocks; each runs its starts on every CPU). Writes every result's JSON to OUT_DIR and prints the
-table side by side with the seed's. Takes about 12 minutes on two cores.
+table side by side with the seed's. Takes about 10 minutes on two cores.
 
 Usage: table3.py BUILD_DIR OUT_DIR
 """
