@@ -213,7 +213,7 @@ class Optimise(Decl):
     objective: tuple | None  # ("mre",) | ("integral"|"max"|"final", expr, exp name, exp pos) | ("fit", signal, pos, file, file pos, exp name, exp pos)
     objective_pos: SourcePos | None
     settings: dict        # delays, algorithm, maxeval, maxtime, seed, starts: (value, pos)
-    constraint: tuple | None  # (op, expr, pos)
+    constraint: tuple | None  # (op, expr, pos, signal Ref or None for mre)
 
 
 @dataclass

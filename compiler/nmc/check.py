@@ -558,6 +558,29 @@ def vary_params(flat: FlatModel, opt) -> list:
 ALGORITHM = re.compile(r"^(global|local|[GL][ND]_[A-Z0-9_]+|AUGLAG\w*|G_MLSL\w*)$")
 
 
+def check_constraint(flat: FlatModel, constraint, errors: list) -> None:
+    """subject to mre < VALUE, or SIGNAL CMP VALUE with SIGNAL at the
+    equilibrium (a state, input or let) and VALUE in its unit."""
+    op, value, pos, lhs = constraint
+    if lhs is None:
+        if op not in ("<", "<="):
+            errors.append(ArgumentError(pos, "a constraint reads subject to mre < VALUE"))
+        return
+    sig = flat.symbols.get(lhs.name)
+    if sig is None or kind_of(sig) not in SIGNAL_KINDS:
+        errors.append(UnknownName(lhs.pos, f"'{lhs.name}' is not a signal of the model (a constraint "
+                                  "reads subject to mre < VALUE or subject to SIGNAL < VALUE)"
+                                  + did_you_mean(lhs.name, flat.symbols)))
+        return
+    if op not in ("<", "<=", ">", ">="):
+        errors.append(ArgumentError(pos, "a constraint compares with <, <=, > or >="))
+    dims = Dims(flat, errors)
+    got, want = dims.expr(value), dims.of_symbol(lhs.name)
+    if not is_bare_number(value) and isinstance(got, Dim) and isinstance(want, Dim) and got != want:
+        errors.append(UnitMismatch(value.pos, f"'{lhs.name}' is in {want.describe()}, "
+                                   f"but this bound is {got.describe()}"))
+
+
 def check_optimisations(flat: FlatModel, errors: list) -> None:
     """Each optimise block varies bounded params and has a known objective."""
     experiments = {e.name for e in flat.experiments}
@@ -594,8 +617,8 @@ def check_optimisations(flat: FlatModel, errors: list) -> None:
             if sig is None or kind_of(sig) not in SIGNAL_KINDS:
                 errors.append(UnknownName(opt.objective[2], f"'{opt.objective[1]}' is not a signal "
                                           "of the model" + did_you_mean(opt.objective[1], flat.symbols)))
-        if opt.constraint is not None and opt.constraint[0] not in ("<", "<="):
-            errors.append(ArgumentError(opt.constraint[2], "a constraint reads subject to mre < VALUE"))
+        if opt.constraint is not None:
+            check_constraint(flat, opt.constraint, errors)
         algo = opt.settings.get("algorithm")
         if algo and not ALGORITHM.match(algo[0]):
             errors.append(UnknownName(algo[1], f"unknown algorithm '{algo[0]}'; use global, local or "

@@ -108,7 +108,7 @@ class Optimisation:
     maxtime: float
     seed: int
     starts: int
-    constraint: float | None  # subject to mre < constraint
+    constraint: tuple | None  # (signal or None: the MRE, sign, bound): sign*(value - bound) < 0
 
 
 @dataclass
@@ -291,9 +291,12 @@ def _optimisation(opt, flat, params, consts, errors) -> "Optimisation":
         data = _fit_data(opt, flat.file, errors)
     get = lambda key, default: opt.settings[key][0] if key in opt.settings else default  # noqa: E731
     maxtime = get("maxtime", None)
-    constraint = None
+    constraint = None  # (signal or None for the MRE, sign, bound): sign * (value - bound) <= 0
     if opt.constraint is not None:
-        constraint = _const(opt.constraint[1], consts, errors)
+        op, value, _, lhs = opt.constraint
+        scale = declared_scale(flat.symbols[lhs.name]) if lhs is not None and is_bare_number(value) else 1.0
+        constraint = (lhs.name if lhs is not None else None, -1.0 if op in (">", ">=") else 1.0,
+                      _const(value, consts, errors) * scale)
     return Optimisation(opt.name, vary, kind, experiment, signal, data, int(get("delays", 5)),
                         get("algorithm", "global"), int(get("maxeval", 2000)),
                         _const(maxtime, consts, errors) if maxtime is not None else 0.0,

@@ -393,8 +393,11 @@ class _Build(Transformer):
 
     @v_args(meta=True)
     def subject_stmt(self, meta, items):
-        op, value = items
-        return ("subject", (str(op), value, self._pos(meta)), self._pos(meta))
+        lhs, op, value = items
+        return ("subject", (str(op), value, self._pos(meta), lhs), self._pos(meta))
+
+    def lhs_mre(self, items):
+        return None
 
     @v_args(meta=True)
     def header(self, meta, items):

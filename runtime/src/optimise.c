@@ -168,13 +168,23 @@ static double mre_at(opt_run *r)
     return mre;
 }
 
+/* Set the varied params to x. */
+static nm_status set_varied(opt_run *r, const double *x)
+{
+    for (int j = 0; j < r->o->n_vary; j++) {
+        nm_status st = nm_sim_set(r->sim, r->sim->model->params[r->o->vary[j]].name, x[j]);
+        if (st != NM_OK)
+            return st;
+    }
+    return NM_OK;
+}
+
 static double objective_at(opt_run *r, const double *x)
 {
     nm_sim *sim = r->sim;
     const nm_optimisation *o = r->o;
-    for (int j = 0; j < o->n_vary; j++)
-        if (nm_sim_set(sim, sim->model->params[o->vary[j]].name, x[j]) != NM_OK)
-            return NAN;
+    if (set_varied(r, x) != NM_OK)
+        return NAN;
     if (o->objective == NM_OBJ_MRE)
         return mre_at(r);
     nm_sink sink = {r, acc_begin, acc_row, acc_end};
@@ -219,14 +229,33 @@ static double nlopt_objective(unsigned n, const double *x, double *grad, void *d
     return f;
 }
 
+/* The constrained quantity at the current params: the MRE, or a signal at
+ * the equilibrium. */
+static double constrained_at(opt_run *r)
+{
+    const nm_optimisation *o = r->o;
+    if (o->constraint_signal < 0)
+        return mre_at(r);
+    const nm_model *m = r->sim->model;
+    double *x = malloc(((size_t)m->n_state + 1) * sizeof *x);
+    double *y = malloc(((size_t)m->n_signal + 1) * sizeof *y), residual, v = NAN;
+    if (x && y && nm_equilibrium(r->sim, x, &residual) == NM_OK
+        && nm_rest_signals(r->sim, x, NULL, y) == NM_OK)
+        v = y[o->constraint_signal];
+    free(x);
+    free(y);
+    return v;
+}
+
+/* NLopt's form: feasible where <= 0. */
 static double nlopt_constraint(unsigned n, const double *x, double *grad, void *data)
 {
     opt_run *r = data;
     (void)n, (void)grad;
-    for (int j = 0; j < r->o->n_vary; j++)
-        nm_sim_set(r->sim, r->sim->model->params[r->o->vary[j]].name, x[j]);
-    double mre = mre_at(r);
-    return isfinite(mre) ? mre - r->o->constraint : NM_PENALTY;
+    if (set_varied(r, x) != NM_OK)
+        return NM_PENALTY;
+    double v = constrained_at(r);
+    return isfinite(v) ? r->o->constraint_sign * (v - r->o->constraint) : NM_PENALTY;
 }
 
 /* ------------------------------------------------------------ driver */
@@ -417,7 +446,7 @@ nm_status nm_optimise_with(nm_sim *sim, const char *name, int maxeval, int start
     }
     nm_delay_mode mode = sim->delay_mode;
     int order = sim->pade_order;
-    if (o->objective == NM_OBJ_MRE || o->has_constraint)
+    if (o->objective == NM_OBJ_MRE || (o->has_constraint && o->constraint_signal < 0))
         nm_sim_set_delays(sim, NM_DELAY_PADE, o->pade_order);
 
     int K = o->starts > 0 ? o->starts : 1, n = o->n_vary;
@@ -464,12 +493,10 @@ nm_status nm_optimise_with(nm_sim *sim, const char *name, int maxeval, int start
     double constraint_value = NAN;
     if (st == NM_OK && best_k >= 0) {
         const double *best_x = all.x + (size_t)best_k * (size_t)n;
-        for (int j = 0; j < n; j++) /* leave the simulation at the best params */
-            nm_sim_set(sim, m->params[o->vary[j]].name, best_x[j]);
-        if (o->has_constraint) {
-            opt_run r = {.sim = sim, .o = o, .sh = &sh};
-            constraint_value = mre_at(&r);
-        }
+        opt_run r = {.sim = sim, .o = o, .sh = &sh};
+        set_varied(&r, best_x); /* leave the simulation at the best params */
+        if (o->has_constraint)
+            constraint_value = constrained_at(&r);
         static const char *const kinds[] = {"mre", "integral", "max", "final", "fit"};
         fprintf(out, ",\n  \"objective\": \"%s\",\n  \"best\": %.17g,\n  \"result\": \"%s\",\n"
                 "  \"evaluations\": %ld,\n  \"failed_evaluations\": %ld,\n  \"seconds\": %.3f,\n"
@@ -487,9 +514,14 @@ nm_status nm_optimise_with(nm_sim *sim, const char *name, int maxeval, int start
     free(all.evals);
     pthread_mutex_destroy(&sh.lock);
     nm_sim_set_delays(sim, mode, order);
-    if (st == NM_OK && o->has_constraint && !(constraint_value < o->constraint))
-        st = nm__fail(sim, NM_ERR_SOLVER, "optimise %s: the constraint mre < %g cannot be met: "
-                      "the best point found has mre %.6g", o->name, o->constraint, constraint_value);
+    /* met within NLopt's tolerance: a constrained optimum lies on the bound */
+    if (st == NM_OK && o->has_constraint
+        && !(o->constraint_sign * (constraint_value - o->constraint) <= 1e-8 * fmax(1.0, fabs(o->constraint)))) {
+        const char *what = o->constraint_signal < 0 ? "mre" : m->signals[o->constraint_signal].name;
+        st = nm__fail(sim, NM_ERR_SOLVER, "optimise %s: the constraint %s %s %g cannot be met: "
+                      "the best point found has %s %.6g", o->name, what,
+                      o->constraint_sign > 0 ? "<" : ">", o->constraint, what, constraint_value);
+    }
     if (st == NM_OK && best >= NM_PENALTY)
         st = nm__fail(sim, NM_ERR_SOLVER, "optimise %s: every evaluation failed (%s)", o->name,
                       nm_sim_error(sim));

@@ -281,6 +281,32 @@ CASES = [
      }
      """,
      "m.nm:4:15: error: the bounds [-2, 2] of 'Kp' reach outside its declared bounds [0, 2]; widen the declaration and narrow it here"),
+    ("constraint on an unknown signal",
+     """
+     model m
+     param k = 1 1/s in [0, 2]
+     state x = 1
+     x' = -k * x
+     optimise o {
+       vary k
+       minimise mre
+       subject to y < 1
+     }
+     """,
+     "m.nm:8:14: error: 'y' is not a signal of the model (a constraint reads subject to mre < VALUE or subject to SIGNAL < VALUE)"),
+    ("constraint bound in the wrong unit",
+     """
+     model m
+     param k = 1 1/s in [0, 2]
+     state x : m = 1 m
+     x' = -k * x
+     optimise o {
+       vary k
+       minimise mre
+       subject to x < 1 s
+     }
+     """,
+     "m.nm:8:18: error: 'x' is in m (length), but this bound is s (time)"),
     ("objective over an unknown experiment",
      """
      model m

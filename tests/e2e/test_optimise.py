@@ -110,6 +110,19 @@ def test_infeasible_constraint_is_reported(double_root):
         "error: optimise impossible: the constraint mre < -5 cannot be met")
 
 
+def test_a_constraint_at_the_equilibrium_caps_the_gain(nmc_build):
+    """x' = u - k x rests at u/k: minimising the MRE (-k) subject to x > 0.5
+    at rest gives k = u/0.5 = 2 1/s exactly (COBYLA)."""
+    exe = nmc_build(HERE / "models" / "opt_rest_constraint.nm")
+    res = result(run_sim(exe, "optimise", "capped"))
+    assert res["params"]["k"] == pytest.approx(2.0, abs=1e-6)
+    assert res["best"] == pytest.approx(-2.0, abs=1e-6)
+    r = run_sim(exe, "optimise", "unreachable")
+    assert r.code == 1
+    assert r.stderr.strip().splitlines()[-1] == (
+        "error: optimise unreachable: the constraint x > 20 cannot be met: the best point found has x 10")
+
+
 def test_unknown_optimisation(double_root):
     r = run_sim(double_root, "optimise", "nope")
     assert r.code == 2

@@ -128,8 +128,10 @@ typedef struct nm_optimisation {
     double maxtime;          /* s of wall time, 0: none */
     unsigned seed;
     int starts;              /* independent random starts */
-    int has_constraint;
-    double constraint;       /* subject to mre < constraint */
+    int has_constraint;      /* subject to: sign * (value - constraint) < 0, where value */
+    double constraint;       /* is the MRE or, at the equilibrium, a signal */
+    int constraint_signal;   /* that signal, -1: the MRE */
+    double constraint_sign;  /* 1 for <, -1 for > */
 } nm_optimisation;
 
 /**
