@@ -574,7 +574,7 @@ def check_constraint(flat: FlatModel, constraint, errors: list) -> None:
         return
     if op not in ("<", "<=", ">", ">="):
         errors.append(ArgumentError(pos, "a constraint compares with <, <=, > or >="))
-    dims = Dims(flat, errors)
+    dims = Dims(flat, [])  # the declarations' own unit errors are check_units' to report
     got, want = dims.expr(value), dims.of_symbol(lhs.name)
     if not is_bare_number(value) and isinstance(got, Dim) and isinstance(want, Dim) and got != want:
         errors.append(UnitMismatch(value.pos, f"'{lhs.name}' is in {want.describe()}, "

@@ -305,7 +305,7 @@ typedef struct opt_starts {
     opt_shared *sh;
     nlopt_algorithm alg;
     int global, n_starts;
-    const double *x0;          /* start 0's point (a local search's given params), or NULL */
+    int given_start0;          /* start 0 is the params given (a local search), not drawn */
     double *x, *f;             /* n_starts x n_vary points, n_starts objectives */
     nlopt_result *res;
     long *evals;
@@ -326,7 +326,7 @@ static void *run_starts(void *arg)
     int n = o->n_vary;
     for (int k = w->first; w->st == NM_OK && k < all->n_starts; k += w->step) {
         double *x = all->x + (size_t)k * (size_t)n, f = HUGE_VAL;
-        if (k > 0 || all->x0 == NULL) {
+        if (k > 0 || !all->given_start0) {
             uint64_t rng = (uint64_t)o->seed * 0x100000001B3ull + (uint64_t)k;
             for (int j = 0; j < n; j++)
                 x[j] = o->lo[j] + uniform(&rng) * (o->hi[j] - o->lo[j]);
@@ -460,7 +460,7 @@ nm_status nm_optimise_with(nm_sim *sim, const char *name, int maxeval, int start
     nm_status st = (all.x && all.f && all.res && all.evals) ? NM_OK
                                                            : nm__fail(sim, NM_ERR_MEMORY, "out of memory");
     if (st == NM_OK && from_params) { /* a local search polishes the params it is given */
-        all.x0 = all.x; /* start 0's slot, filled here */
+        all.given_start0 = 1;
         for (int j = 0; j < n; j++)
             all.x[j] = fmin(fmax(nm_sim_param(sim, m->params[o->vary[j]].name), o->lo[j]), o->hi[j]);
     }

@@ -1,6 +1,7 @@
 """Helpers for end-to-end tests: run the simulators that CMake built from
 models/ (in $NM_BUILD_DIR/models) and read their CSV output."""
 import io
+import json
 import os
 import subprocess
 import sys
@@ -40,6 +41,12 @@ def run_sim(exe, *args, timeout=60) -> Run:
     """Run a simulator with arguments; never raises on a non-zero exit."""
     return Run(subprocess.run([str(exe), *map(str, args)], capture_output=True, text=True,
                               timeout=timeout))
+
+
+def result(r: Run):
+    """The JSON a successful run printed (optimise, linearise --format json)."""
+    assert r.code == 0, r.stderr
+    return json.loads(r.stdout)
 
 
 @pytest.fixture

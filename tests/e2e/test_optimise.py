@@ -1,6 +1,5 @@
 """Optimisation with NLopt against known optima, reproducibility, and
 failures that must be reported."""
-import json
 import math
 import shutil
 import subprocess
@@ -9,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import run_sim
+from conftest import result, run_sim
 
 HERE = Path(__file__).parent
 
@@ -18,10 +17,6 @@ HERE = Path(__file__).parent
 def double_root(nmc_build):
     return nmc_build(HERE / "models" / "opt_double_root.nm")
 
-
-def result(r):
-    assert r.code == 0, r.stderr
-    return json.loads(r.stdout)
 
 
 def test_mre_optimum_is_the_double_root(double_root):

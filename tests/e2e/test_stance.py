@@ -1,21 +1,16 @@
 """The seed 001 stance model (models/stance/): its skeleton against the
 seed's torque-control MRE and against energy conservation, its rest, and
 its Table 3 pattern (docs/optimisation.md has the full runs)."""
-import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from conftest import BUILD, run_sim
+from conftest import BUILD, result, run_sim
 
 HERE = Path(__file__).parent
 STANCE = BUILD / "models" / "stance"
 
-
-def result(r):
-    assert r.code == 0, r.stderr
-    return json.loads(r.stdout)
 
 
 def test_stance_skeleton_falling_freely_keeps_its_energy(nmc_build):
