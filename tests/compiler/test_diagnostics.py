@@ -371,6 +371,23 @@ def test_several_errors_sorted_by_position():
     ]
 
 
+def test_a_constrained_signal_with_a_unit_error_is_reported_once():
+    errs = diagnose("""
+    model m
+    param k = 1 1/s in [0, 2]
+    state x : m = 1 m
+    let y : m = 2 s
+    x' = -k * x
+    optimise o {
+      vary k
+      minimise mre
+      subject to y < 1 m
+    }
+    """)
+    assert [e.splitlines()[0] for e in errs] == [
+        "m.nm:4:13: error: 'y' is declared in m, m (length), but its value is s (time)"]
+
+
 def test_valid_model_has_no_diagnostics():
     assert diagnose("""
     model m
