@@ -37,6 +37,7 @@ add_library(nmrt STATIC
   src/status.c
   src/text.c
   src/expand.c
+  src/jacobian.c
   src/sparse.c
   src/units.c
   src/stimuli.c

@@ -17,6 +17,7 @@ from . import __version__, ast
 from .builtins import BUILTINS, STATIC_ARGS
 from .ast import TableRef, walk
 from .ir import IRModel, Quantity
+from .jacobian import jacobian
 from .shapes import EACH, is_reduction, uses
 from .units import DIM_NAMES, PREFIXABLE, PREFIXES, SYMBOLS
 
@@ -375,5 +376,5 @@ def _statements(ir: IRModel, c: Emitter) -> dict:
     return {"param_entries": params, "tf_entries": tf, "copy_entries": copies,
             "time_entries": times, "deriv_lets": [lets[n] for n in ir.deriv_lets],
             "deriv": lambda q: q.deriv, "dx": lambda q: at("dx", q), "x0": lambda q: at("x0", q),
-            "arrays": any(q.size for q in ir.params + ir.signals),
+            "arrays": any(q.size for q in ir.params + ir.signals), "jac": jacobian(ir, c),
             "heap": ir.sizes(ir.lets) > HEAP_LETS}

@@ -17,7 +17,7 @@ from pathlib import Path
 
 # The runtime's ABI (NM_ABI_VERSION in runtime/include/nm/nm.h) this module
 # was written against: the nm_model layout and the nm_sim_* calls bound below.
-ABI_VERSION = 4
+ABI_VERSION = 5
 
 
 class _Stats(ctypes.Structure):
@@ -26,7 +26,7 @@ class _Stats(ctypes.Structure):
     _fields_ = [(name, ctypes.c_long) for name in (
         "steps", "rhs", "jac", "jac_rhs", "err_fails", "conv_fails", "setups", "restarts")] + \
         [("t_linear", ctypes.c_double), ("t_run", ctypes.c_double), ("sparse", ctypes.c_int),
-         ("colours", ctypes.c_int)]
+         ("colours", ctypes.c_int), ("analytic", ctypes.c_int)]
 
 
 class SimulationError(RuntimeError):
@@ -80,6 +80,9 @@ class Simulator:
             ("nm_rows_width", I, [P]), ("nm_rows_data", ctypes.POINTER(D), [P]),
             ("nm_rows_name", S, [P, I]), ("nm_sim_set_linsol", None, [P, I]),
             ("nm_sim_stats", None, [P, ctypes.POINTER(_Stats)]),
+            ("nm_sim_set_jacobian", None, [P, I]),
+            ("nm_sim_jacobian", I, [P, ctypes.POINTER(D), I, ctypes.POINTER(D)]),
+            ("nm_sim_initial", I, [P, ctypes.POINTER(D)]),
         ]:
             f = getattr(lib, name)
             f.restype, f.argtypes = res, args
@@ -120,6 +123,38 @@ class Simulator:
         if kind not in kinds:
             raise SimulationError(f"linsol: expected auto, dense or klu, got {kind!r}")
         self._lib.nm_sim_set_linsol(self._sim, kinds.index(kind))
+
+    def jacobian_kind(self, kind: str):
+        """How the solver gets the Jacobian for the runs that follow: "auto"
+        (the default: the compiler's derivatives where the model has them,
+        with exact delays) or "differences" (as --jacobian)."""
+        kinds = ("auto", "differences")
+        if kind not in kinds:
+            raise SimulationError(f"jacobian: expected auto or differences, got {kind!r}")
+        self._lib.nm_sim_set_jacobian(self._sim, kinds.index(kind))
+
+    def initial(self):
+        """The initial state (n_state values) under the current params."""
+        import numpy as np
+        x0 = np.empty(self._lib.nm_sim_initial(self._sim, None))
+        if self._lib.nm_sim_initial(self._sim, x0.ctypes.data_as(ctypes.POINTER(ctypes.c_double))) < 0:
+            self._check(1)
+        return x0
+
+    def jacobian(self, x=None, derived: bool = True):
+        """d(x')/dx (n_state x n_state) at t = 0 and state x (default: the
+        initial state), each delayed value its history: from the compiler's
+        derivatives, or (derived False) by central differences."""
+        import numpy as np
+        n = self._lib.nm_sim_initial(self._sim, None)
+        x = self.initial() if x is None else np.ascontiguousarray(x, dtype=float)
+        if x.size != n:
+            raise SimulationError(f"jacobian: x has {x.size} values, the model {n} states")
+        J = np.empty((n, n))
+        D = ctypes.POINTER(ctypes.c_double)
+        self._check(self._lib.nm_sim_jacobian(self._sim, x.ctypes.data_as(D), int(derived),
+                                              J.ctypes.data_as(D)))
+        return J
 
     def stats(self) -> dict:
         """What the last run's solver did: steps, rhs (right-hand sides),

@@ -18,7 +18,8 @@
 typedef struct nm_cli {
     int list, help, stats;
     const char *experiment, *variant, *out, *record;
-    const char *t_end, *sample, *rtol, *atol, *delays, *start, *params, *linsol;
+    const char *t_end, *sample, *rtol, *atol, *delays, *start, *params, *linsol,
+               *jacobian;
     int n_set;
     const char **set;          /* argc entries, the --set values in order */
     nm__live_flags live;       /* --lcm, --channel, --lcm-rate, --realtime, --lcm-log */
@@ -34,6 +35,7 @@ static const nm__cli_option options[] = {
     {"--start", NM__OPT_VALUE},     {"--params", NM__OPT_VALUE},   {"--lcm", NM__OPT_VALUE},
     {"--channel", NM__OPT_VALUE},   {"--lcm-rate", NM__OPT_VALUE}, {"--realtime", NM__OPT_OPTIONAL},
     {"--lcm-log", NM__OPT_VALUE},   {"--linsol", NM__OPT_VALUE},   {"--stats", NM__OPT_FLAG},
+    {"--jacobian", NM__OPT_VALUE},
 };
 
 int nm__cli_error(int code, const char *fmt, ...)
@@ -116,6 +118,7 @@ static void store(nm_cli *cli, const char *name, const char *value)
     else if (strcmp(name, "--record") == 0) cli->record = value;
     else if (strcmp(name, "--delays") == 0) cli->delays = value;
     else if (strcmp(name, "--linsol") == 0) cli->linsol = value;
+    else if (strcmp(name, "--jacobian") == 0) cli->jacobian = value;
     else if (strcmp(name, "--start") == 0) cli->start = value;
     else if (strcmp(name, "--params") == 0) cli->params = value;
     else if (strcmp(name, "--lcm") == 0) cli->live.lcm = value;
@@ -218,6 +221,9 @@ static void print_help(const nm_model *m)
           "  --linsol KIND       the solver's linear algebra: dense, klu (sparse, the\n"
           "                      Jacobian by coloured differences) or auto (the default:\n"
           "                      klu from 200 states, with exact delays)\n"
+          "  --jacobian KIND     auto (the default: the compiler's derivatives where the\n"
+          "                      model has them, with exact delays) or differences\n"
+          "                      (finite differences, coloured with klu)\n"
           "  --params FILE       set the params of FILE's \"params\" object (the JSON that\n"
           "                      the optimise sub-command writes); --set still wins\n"
           "  --start MODE        equilibrium: start at rest (delays' histories filled with\n"
@@ -662,6 +668,14 @@ static int configure(nm_sim *sim, const nm_model *m, const nm_cli *cli)
             return usage_error("--linsol: expected auto, dense or klu, got '%s'", cli->linsol);
         nm_sim_set_linsol(sim, (nm_linsol)k);
     }
+    if (cli->jacobian) {
+        if (strcmp(cli->jacobian, "auto") == 0)
+            nm_sim_set_jacobian(sim, NM_JACOBIAN_AUTO);
+        else if (strcmp(cli->jacobian, "differences") == 0)
+            nm_sim_set_jacobian(sim, NM_JACOBIAN_DIFFERENCES);
+        else
+            return usage_error("--jacobian: expected auto or differences, got '%s'", cli->jacobian);
+    }
     if (cli->record && (st = nm_sim_record(sim, cli->record))) {
         if (st == NM_ERR_NAME) /* "unknown signal 'x'" says it all */
             return usage_error("%s", nm_sim_error(sim));
@@ -720,10 +734,11 @@ static void print_stats(FILE *f, const nm_stats *s)
         nm__format(linsol, sizeof linsol, "KLU, the Jacobian in %d colours", s->colours);
     else
         nm__format(linsol, sizeof linsol, "dense LU");
-    fprintf(f, "stats: %ld steps, %ld right-hand sides + %ld for %ld Jacobians, %ld error-test "
-            "failures, %ld convergence failures, %ld linear-solver setups, %ld restarts; %s: "
-            "%.3g s of the run's %.3g s\n", s->steps, s->rhs, s->jac_rhs, s->jac, s->err_fails,
-            s->conv_fails, s->setups, s->restarts, linsol, s->t_linear, s->t_run);
+    fprintf(f, "stats: %ld steps, %ld right-hand sides + %ld for %ld Jacobians (%s), %ld "
+            "error-test failures, %ld convergence failures, %ld linear-solver setups, %ld "
+            "restarts; %s: %.3g s of the run's %.3g s\n", s->steps, s->rhs, s->jac_rhs, s->jac,
+            s->analytic ? "derived" : "by differences", s->err_fails, s->conv_fails, s->setups,
+            s->restarts, linsol, s->t_linear, s->t_run);
 }
 
 int nm_main(int argc, char **argv, const nm_model *model)

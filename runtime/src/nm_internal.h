@@ -29,6 +29,7 @@ struct nm_sim {
     double rtol, atol;
     nm_delay_mode delay_mode;
     nm_linsol linsol;           /* the solver's linear algebra: auto, dense or klu */
+    nm_jacobian jacobian;       /* the compiler's derivatives where they hold, or differences */
     nm_stats stats;             /* of the last run (solver.c) */
     int pade_order;             /* 1..8 in Padé mode */
     int start_equilibrium;      /* --start equilibrium: runs start at rest */
@@ -60,6 +61,9 @@ void nm__sparse_pattern(const nm_sparse *S, sunindextype *colptr, sunindextype *
 int nm__sparse_jacobian(const nm_sparse *S, nm__rhs_fn f, void *data, double t, double min_inc,
                         double *y, const double *fy, const double *w, double *ftmp,
                         double *values);
+/* Where each of n_entry entries (rows[k], cols[k]) is in the pattern's
+ * values; NULL: one is not in it (or no memory). The caller frees it. */
+long *nm__sparse_slots(const nm_sparse *S, int n_entry, const int *rows, const int *cols);
 /* CVODE's least step for its dense differences at step size h. */
 double nm__sparse_min_inc(const nm_sparse *S, double h, const double *fy, const double *ewt);
 /* Whether a system of n states with the model's pattern takes KLU (--linsol,

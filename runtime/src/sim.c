@@ -124,6 +124,7 @@ nm_sim *nm__sim_clone(const nm_sim *src)
     sim->atol = src->atol;
     sim->delay_mode = src->delay_mode;
     sim->linsol = src->linsol;
+    sim->jacobian = src->jacobian;
     sim->pade_order = src->pade_order;
     sim->start_equilibrium = src->start_equilibrium;
     sim->record_user = src->record_user;
@@ -429,6 +430,12 @@ void nm_sim_stats(const nm_sim *sim, nm_stats *out)
         memset(out, 0, sizeof *out);
     else
         *out = sim->stats;
+}
+
+void nm_sim_set_jacobian(nm_sim *sim, nm_jacobian jacobian)
+{
+    if (sim != NULL && jacobian >= NM_JACOBIAN_AUTO && jacobian <= NM_JACOBIAN_DIFFERENCES)
+        sim->jacobian = jacobian;
 }
 
 void nm_sim_set_linsol(nm_sim *sim, nm_linsol linsol)

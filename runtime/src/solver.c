@@ -46,6 +46,8 @@ typedef struct nm_run {
     SUNMatrix A;
     SUNLinearSolver LS;
     nm_sparse *sparse;         /* the Jacobian's pattern with KLU; NULL: dense */
+    double *jac_values;        /* the model's derived Jacobian entries; NULL: differences */
+    long *jac_slot;            /* with KLU, where each entry is in the pattern's values */
     void *cvode;
     nm_stats stats;            /* summed over the restarts so far (count_work) */
     double t_start;            /* wall clock at the run's start */
@@ -319,6 +321,72 @@ static int sparse_jacobian(sunrealtype t, N_Vector y, N_Vector fy, SUNMatrix J, 
                                SUNSparseMatrix_Data(J));
 }
 
+/* The Jacobian from the model's derivatives (nm_model.jacobian), into the
+ * dense or the sparse matrix; a non-finite entry fails the step
+ * recoverably, as a non-finite derivative does. */
+static int analytic_jacobian(sunrealtype t, N_Vector y, N_Vector fy, SUNMatrix J, void *data,
+                             N_Vector tmp1, N_Vector tmp2, N_Vector tmp3)
+{
+    (void)fy;
+    (void)tmp1;
+    (void)tmp2;
+    (void)tmp3;
+    nm_run *r = data;
+    const nm_model *m = r->model;
+    if (r->sim->stop != NULL && *r->sim->stop != 0)
+        return -1;
+    double *x = N_VGetArrayPointer(y), *J_k = r->jac_values;
+    nm__delays_bind(r->delays, x);
+    if (m->jacobian(&r->ev, t, x, J_k) != 0)
+        return -1;
+    for (int k = 0; k < m->n_jac; k++)
+        if (!isfinite(J_k[k]))
+            return 1;
+    if (r->sparse != NULL) {
+        /* CVODE zeroes J before each call, its pattern with it (SUNMatZero_Sparse) */
+        nm__sparse_pattern(r->sparse, SUNSparseMatrix_IndexPointers(J), SUNSparseMatrix_IndexValues(J));
+        double *values = SUNSparseMatrix_Data(J);
+        for (int k = 0; k < m->n_jac; k++)
+            values[r->jac_slot[k]] = J_k[k];
+    } else {
+        for (int k = 0; k < m->n_jac; k++)
+            SM_ELEMENT_D(J, m->jac_entry_row[k], m->jac_entry_col[k]) = J_k[k];
+    }
+    return 0;
+}
+
+/* Whether this run can take the model's derived Jacobian: one was
+ * generated, differences were not asked for, and no Padé filter states
+ * (their part of the Jacobian is not derived). */
+static int analytic_wanted(const nm_run *r)
+{
+    const nm_model *m = r->model;
+    return m->jacobian != NULL && r->sim->jacobian != NM_JACOBIAN_DIFFERENCES
+           && r->n_solve == m->n_state;
+}
+
+static nm_status use_analytic_jacobian(nm_run *r)
+{
+    const nm_model *m = r->model;
+    r->jac_values = malloc((size_t)(m->n_jac > 0 ? m->n_jac : 1) * sizeof *r->jac_values);
+    if (r->jac_values == NULL)
+        return nm__fail(r->sim, NM_ERR_MEMORY, "out of memory");
+    for (int k = 0; k < m->n_jac; k++)
+        if (m->jac_entry_row[k] < 0 || m->jac_entry_row[k] >= m->n_state
+            || m->jac_entry_col[k] < 0 || m->jac_entry_col[k] >= m->n_state)
+            return nm__fail(r->sim, NM_ERR_SOLVER, "model error: a derived Jacobian entry "
+                            "(%d, %d) is outside the model's %d states", m->jac_entry_row[k],
+                            m->jac_entry_col[k], m->n_state);
+    if (r->sparse != NULL) {
+        r->jac_slot = nm__sparse_slots(r->sparse, m->n_jac, m->jac_entry_row, m->jac_entry_col);
+        if (r->jac_slot == NULL)
+            return nm__fail(r->sim, NM_ERR_SOLVER, "model error: a derived Jacobian entry is "
+                            "outside the Jacobian's pattern (or out of memory)");
+    }
+    r->stats.analytic = 1;
+    return sun_check(r, CVodeSetJacFn(r->cvode, analytic_jacobian), "CVodeSetJacFn");
+}
+
 /* A linear solver that times the one it wraps, for nm_stats.t_linear. */
 typedef struct timed_solver {
     SUNLinearSolver inner;
@@ -519,9 +587,13 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
         return st;
     if ((st = sun_check(r, CVodeSetLinearSolver(r->cvode, r->LS, r->A), "CVodeSetLinearSolver")))
         return st;
-    if (r->sparse != NULL &&
-        (st = sun_check(r, CVodeSetJacFn(r->cvode, sparse_jacobian), "CVodeSetJacFn")))
+    if (analytic_wanted(r)) {
+        if ((st = use_analytic_jacobian(r)))
+            return st;
+    } else if (r->sparse != NULL &&
+               (st = sun_check(r, CVodeSetJacFn(r->cvode, sparse_jacobian), "CVodeSetJacFn"))) {
         return st;
+    }
     if ((st = sun_check(r, CVodeSetMaxNumSteps(r->cvode, NM_MAX_STEPS), "CVodeSetMaxNumSteps")))
         return st;
     /* A step that lands on a jump of a derivative (a threshold: if E >= 1
@@ -551,6 +623,8 @@ static void run_free(nm_run *r)
     if (r->A != NULL)
         SUNMatDestroy(r->A);
     nm__sparse_free(r->sparse);
+    free(r->jac_slot);
+    free(r->jac_values);
     if (r->dky != NULL)
         N_VDestroy(r->dky);
     if (r->ewt != NULL)

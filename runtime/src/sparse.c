@@ -271,3 +271,22 @@ int nm__sparse_jacobian(const nm_sparse *S, nm__rhs_fn f, void *data, double t, 
     }
     return 0;
 }
+
+long *nm__sparse_slots(const nm_sparse *S, int n_entry, const int *rows, const int *cols)
+{
+    long *slot = malloc((size_t)(n_entry > 0 ? n_entry : 1) * sizeof *slot);
+    if (slot == NULL)
+        return NULL;
+    for (int k = 0; k < n_entry; k++) {
+        slot[k] = -1;
+        if (cols[k] >= 0 && cols[k] < S->n)
+            for (long s = S->colptr[cols[k]]; s < S->colptr[cols[k] + 1]; s++)
+                if (S->rowval[s] == rows[k])
+                    slot[k] = s;
+        if (slot[k] < 0) {
+            free(slot);
+            return NULL;
+        }
+    }
+    return slot;
+}

@@ -31,7 +31,9 @@ def _columns(run):
 
 
 def test_an_array_equals_its_instances_written_out(exes):
-    array, unrolled = (_columns(run_sim(e)) for e in exes)
+    # Arrays have no derived Jacobian yet: the written-out pool takes
+    # differences too, so that both solve the same way.
+    array, unrolled = (_columns(run_sim(e, "--jacobian", "differences")) for e in exes)
     assert len(array["t"]) == 1501
     for a, u in PAIRS:
         scale = np.maximum(np.abs(array[a]), np.abs(u and unrolled[u]))
@@ -183,16 +185,21 @@ def test_the_sparse_solver_refuses_what_it_cannot_do(exes):
 
 def test_stats_say_what_the_solver_did(exes):
     import re
-    r = run_sim(exes[1], "--stats", "--linsol", "dense", "--t-end", "0.3")
-    assert r.code == 0, r.stderr
-    m = re.fullmatch(r"stats: (\d+) steps, (\d+) right-hand sides \+ (\d+) for (\d+) Jacobians, "
-                     r"(\d+) error-test failures, (\d+) convergence failures, (\d+) linear-solver "
-                     r"setups, (\d+) restarts; dense LU: \S+ s of the run's \S+ s", r.stderr.strip())
-    assert m, r.stderr
-    steps, rhs, jac_rhs, jac = (int(m.group(k)) for k in (1, 2, 3, 4))
-    assert steps > 10 and rhs >= steps and jac_rhs == 92 * jac
+    for kind in ("auto", "differences"):
+        r = run_sim(exes[1], "--stats", "--linsol", "dense", "--t-end", "0.3", "--jacobian", kind)
+        assert r.code == 0, r.stderr
+        m = re.fullmatch(r"stats: (\d+) steps, (\d+) right-hand sides \+ (\d+) for (\d+) Jacobians "
+                         r"\((derived|by differences)\), (\d+) error-test failures, (\d+) convergence "
+                         r"failures, (\d+) linear-solver setups, (\d+) restarts; dense LU: \S+ s of the "
+                         r"run's \S+ s", r.stderr.strip())
+        assert m, r.stderr
+        steps, rhs, jac_rhs, jac = (int(m.group(k)) for k in (1, 2, 3, 4))
+        assert steps > 10 and rhs >= steps and jac > 0
+        # the written-out pool has a derived Jacobian; differences take a
+        # right-hand side per state (92) for each
+        assert (m.group(5), jac_rhs) == (("derived", 0) if kind == "auto" else ("by differences", 92 * jac))
     r = run_sim(exes[0], "--stats", "--linsol", "klu", "--t-end", "0.3")
-    assert "KLU, the Jacobian in " in r.stderr and r.code == 0
+    assert "Jacobians (by differences)" in r.stderr and "KLU, the Jacobian in " in r.stderr and r.code == 0
 
 
 def test_the_rest_with_klu_is_the_rest_with_dense_lu(exes):

@@ -243,7 +243,8 @@ def test_array_equals_unrolled(tmp_path, nmc_build):
         name, text = pool_text(n, unrolled)
         path = tmp_path / f"{name}.nm"
         path.write_text(text)
-        r = run_sim(nmc_build(path))
+        # arrays have no derived Jacobian yet: both take differences
+        r = run_sim(nmc_build(path), "--jacobian", "differences")
         assert r.code == 0, r.stderr
         runs[unrolled] = r.table()
     (na, _, a), (nu, _, u) = runs[False], runs[True]

@@ -201,7 +201,7 @@ typedef struct nm_jac_row {
 /** The layout of nm_model (and of the generated code that fills it): a model
  * is run only by a runtime of the same version. Raised with any change to
  * nm_model or to what generated code may call. */
-#define NM_ABI_VERSION 4
+#define NM_ABI_VERSION 5
 
 /** The model, filled in by generated code. Signals: states, inputs, lets, outputs. */
 typedef struct nm_model {
@@ -260,6 +260,13 @@ typedef struct nm_model {
     /* The Jacobian's pattern, one row per state row of the generated tables
      * (in order); NULL: unknown (the solver's matrix is dense). */
     const nm_jac_row *jac_rows;
+    /** The Jacobian d(x')/dx by the compiler's derivatives, with every
+     * delayed value held (NULL: none; the solver takes differences):
+     * J[k] = d dx[jac_entry_row[k]] / d x[jac_entry_col[k]], k < n_jac, at
+     * (t, x); returns 0. Models without arrays only. */
+    int n_jac;
+    const int *jac_entry_row, *jac_entry_col;
+    int (*jacobian)(const nm_eval *ev, double t, const double *x, double *J);
 } nm_model;
 
 /* ----------------------------------------------- stimuli (for generated code) */
@@ -309,6 +316,9 @@ double nm_break_table(const nm_table *table, double t, double best);
  * Padé mode: the output of delay i's all-pass filter. T_i = 0 is x itself.
  */
 double nm_delayed(const nm_eval *ev, int i, double t, const double *x);
+/** Delay i's time T (s) in this run; 0 without delays. A delay of 0 is the
+ * quantity's current value, so the derived Jacobian goes through it. */
+double nm_delay_time(const nm_eval *ev, int i);
 
 /** How delays are integrated. */
 typedef enum nm_delay_mode {
@@ -327,6 +337,14 @@ typedef enum nm_linsol {
     NM_LINSOL_KLU
 } nm_linsol;
 
+/** How the solver gets the Jacobian: the compiler's derivatives where the
+ * model has them and the run allows (no Padé delays, no delay of 0), else
+ * differences (AUTO); or always by differences. */
+typedef enum nm_jacobian {
+    NM_JACOBIAN_AUTO = 0,
+    NM_JACOBIAN_DIFFERENCES
+} nm_jacobian;
+
 /** What the last run's solver did, summed over its restarts (at each
  * stimulus's corners CVODE starts again), as CVODE counts it. */
 typedef struct nm_stats {
@@ -342,6 +360,7 @@ typedef struct nm_stats {
     double t_run;            /* s of wall time of the whole run */
     int sparse;              /* 1: KLU (then colours is the Jacobian's colours) */
     int colours;
+    int analytic;            /* 1: the Jacobian from the compiler's derivatives */
 } nm_stats;
 
 typedef struct nm_sim nm_sim;
@@ -420,6 +439,17 @@ nm_status nm_sim_set_tolerances(nm_sim *sim, double rtol, double atol);
 nm_status nm_sim_set_delays(nm_sim *sim, nm_delay_mode mode, int pade_order);
 /** The solver's linear algebra for the runs that follow (nm_linsol). */
 void nm_sim_set_linsol(nm_sim *sim, nm_linsol linsol);
+/** How the solver gets the Jacobian for the runs that follow (nm_jacobian). */
+void nm_sim_set_jacobian(nm_sim *sim, nm_jacobian jacobian);
+/** J (n_state x n_state, row-major) = d(x')/dx at t = 0 and state x (NULL:
+ * the initial state), each
+ * delayed value its history (the model started at its initial state): from
+ * the model's derivatives (derived != 0; an error if it has none) or by
+ * central differences. */
+nm_status nm_sim_jacobian(nm_sim *sim, const double *x, int derived, double *J);
+/** The number of states; with x0 not NULL, x0 also gets the initial state
+ * under the current params and experiment. */
+int nm_sim_initial(nm_sim *sim, double *x0);
 /** The last run's solver statistics (all 0 before any). */
 void nm_sim_stats(const nm_sim *sim, nm_stats *out);
 

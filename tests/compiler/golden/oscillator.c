@@ -80,6 +80,30 @@ static int rhs(const nm_eval *ev, double t, const double *x, double *dx)
     return 0;
 }
 
+/* d(x')/dx by the chain rule (compiler/nmc/jacobian.py): J[k] is entry
+ * (jac_entry_row[k], jac_entry_col[k]); delayed values held. */
+static const int jac_entry_row[] = { 0, 1, 1 };
+static const int jac_entry_col[] = { 1, 0, 1 };
+
+static int jacobian(const nm_eval *ev, double t, const double *x, double *J)
+{
+    const double *p = ev->p;
+    double u[1], v[3];
+    (void)p;
+    (void)x;
+    (void)v;
+    inputs_at(ev, t, u);
+    const double nm_w1 = (-P_k);
+    const double nm_w3 = (-P_c);
+    const double nm_w8 = 1.0 / P_mass;
+    const double nm_g9 = (nm_w8 * nm_w1);
+    const double nm_g10 = (nm_w8 * nm_w3);
+    J[0] = 1.0;
+    J[1] = nm_g9;
+    J[2] = nm_g10;
+    return 0;
+}
+
 static void signals_at(const nm_eval *ev, double t, const double *x, double *y)
 {
     const double *p = ev->p;
@@ -237,6 +261,10 @@ const nm_model NM_MODEL = {
     .rhs = rhs,
     .state_scale = state_scale,
     .jac_rows = jac_rows,
+    .n_jac = 3,
+    .jac_entry_row = jac_entry_row,
+    .jac_entry_col = jac_entry_col,
+    .jacobian = jacobian,
     .signals_at = signals_at,
     .next_break = next_break,
 };

@@ -1,0 +1,91 @@
+"""The compiler's derived Jacobian (compiler/nmc/jacobian.py) against
+central differences of the right-hand side, for every model, at random
+states near the initial one; and the solver taking it."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nmc.simulator import SimulationError, Simulator
+
+REPO = Path(__file__).resolve().parents[2]
+# oscillator_fit.nm reads a data file its test writes (oscillator.nm has its equations).
+MODELS = sorted(p for p in (REPO / "models").rglob("*.nm")) + \
+    sorted(p for p in (REPO / "tests" / "e2e" / "models").glob("*.nm") if p.name != "oscillator_fit.nm")
+ARRAYS = {"fuglevand1993.nm", "reflex_pool_array.nm"}  # no derived Jacobian (yet)
+# The extrapolated central differences (runtime/src/jacobian.c) resolve
+# ~1e-8 of an entry where the model is smooth; entries far below their
+# row's largest are differences of nearly equal sums, so are compared with
+# that row's scale, and a row of zeros (a clipped rate) differences to
+# rounding noise of ~1e-10 (SI).
+RTOL, ROW_TOL, ATOL = 1e-6, 1e-7, 1e-8
+
+
+def _states(x0, rng):
+    """x0 moved by ~5 % (and by a little where it is 0)."""
+    return x0 * (1 + 0.05 * rng.standard_normal(x0.size)) + \
+        1e-4 * rng.standard_normal(x0.size) * np.maximum(np.abs(x0), 1e-3)
+
+
+@pytest.mark.parametrize("path", MODELS, ids=lambda p: p.name)
+def test_derived_jacobian_equals_central_differences(path):
+    sim = Simulator(path)
+    x0 = sim.initial()
+    if x0.size == 0:
+        with pytest.raises(SimulationError, match="^the model has no states$"):
+            sim.jacobian(x0)
+        return
+    if path.name in ARRAYS:
+        with pytest.raises(SimulationError, match=r"^the model has no derived Jacobian \(arrays"):
+            sim.jacobian(x0)
+        return
+    rng = np.random.default_rng(7)
+    for x in [x0] + [_states(x0, rng) for _ in range(3)]:
+        derived, central = sim.jacobian(x), sim.jacobian(x, derived=False)
+        row = np.abs(central).max(axis=1, keepdims=True)
+        bad = np.abs(derived - central) > RTOL * np.abs(central) + ROW_TOL * row + ATOL
+        i, j = np.argwhere(bad)[0] if bad.any() else (0, 0)
+        assert not bad.any(), f"{path.name}: J[{i},{j}] = {derived[i, j]!r}, differences {central[i, j]!r}"
+
+
+def test_a_wrong_derivative_would_be_caught():
+    """The comparison above is not vacuous: the Jacobian of a different
+    model (k changed) fails it."""
+    a = Simulator(REPO / "models" / "examples" / "oscillator.nm")
+    b = Simulator(REPO / "models" / "examples" / "oscillator.nm")
+    b.set("k", a.param("k") * (1 + 1e-5))
+    x = a.initial() + 0.01
+    central = a.jacobian(x, derived=False)
+    assert np.abs(b.jacobian(x) - central).max() > RTOL * np.abs(central).max()
+    assert np.abs(a.jacobian(x) - central).max() <= RTOL * np.abs(central).max()
+
+
+# (Not the stance model's push_hat: at rtol 1e-6 its fall is ill-conditioned,
+# any change of rounding moves it by 10-100 %, and so do both Jacobians.)
+@pytest.mark.parametrize("model, experiment", [("he2001/single_muscle.nm", "ramp_hold"),
+                                               ("he2001/agonist_antagonist.nm", "drive_step")])
+def test_runs_with_derived_and_differenced_jacobians_agree(model, experiment):
+    """The solver takes the derived Jacobian by default; the result is the
+    differenced run's to within the solver's tolerance."""
+    sim = Simulator(REPO / "models" / model, experiment=experiment)
+    derived = sim.run()
+    assert sim.stats()["analytic"] == 1 and sim.stats()["jac_rhs"] == 0
+    sim.jacobian_kind("differences")
+    differences = sim.run()
+    assert sim.stats()["analytic"] == 0 and sim.stats()["jac_rhs"] > 0
+    for name in derived.dtype.names[1:]:
+        peak = np.abs(differences[name]).max()
+        np.testing.assert_allclose(derived[name], differences[name], rtol=0, atol=1e-4 * peak + 1e-12)
+
+
+def test_pade_delays_take_differences(sim):
+    out = sim("he2001_single", "--experiment", "ramp_hold", "--delays", "pade:3", "--stats",
+              "--out", "/dev/null")
+    assert out.code == 0
+    assert "Jacobians (by differences)" in out.stderr
+
+
+def test_jacobian_flag_refuses_an_unknown_kind(sim):
+    out = sim("he2001_single", "--jacobian", "symbolic")
+    assert out.code == 2
+    assert out.stderr.strip().endswith("--jacobian: expected auto or differences, got 'symbolic'")
