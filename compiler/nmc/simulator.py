@@ -118,7 +118,7 @@ class Simulator:
 
     def linsol(self, kind: str):
         """The solver's linear algebra for the runs that follow: "auto" (the
-        default: KLU from 200 states), "dense" or "klu" (sparse, as --linsol)."""
+        default: KLU from 32 states), "dense" or "klu" (sparse, as --linsol)."""
         kinds = ("auto", "dense", "klu")
         if kind not in kinds:
             raise SimulationError(f"linsol: expected auto, dense or klu, got {kind!r}")

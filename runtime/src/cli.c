@@ -220,7 +220,7 @@ static void print_help(const nm_model *m)
           "                      right-hand sides, Jacobians, failures, restarts, time)\n"
           "  --linsol KIND       the solver's linear algebra: dense, klu (sparse, the\n"
           "                      Jacobian by coloured differences) or auto (the default:\n"
-          "                      klu from 200 states, with exact delays)\n"
+          "                      klu from 32 states, with exact delays)\n"
           "  --jacobian KIND     auto (the default: the compiler's derivatives where the\n"
           "                      model has them, with exact delays) or differences\n"
           "                      (finite differences, coloured with klu)\n"

@@ -7,6 +7,7 @@
 
 #include <signal.h>
 #include <stdarg.h>
+#include <stdint.h>
 
 #include <sundials/sundials_types.h>
 
@@ -69,7 +70,7 @@ double nm__sparse_min_inc(const nm_sparse *S, double h, const double *fy, const 
 /* Whether a system of n states with the model's pattern takes KLU (--linsol,
  * auto from NM_SPARSE_AUTO states). */
 int nm__sparse_wanted(const nm_sim *sim, int n);
-#define NM_SPARSE_AUTO 200
+#define NM_SPARSE_AUTO 32
 
 /* The model with one row per element of each array (*owned: what to free
  * with nm__model_free, NULL when model has no arrays and is returned as
@@ -216,9 +217,20 @@ int nm__repeated_signal(const nm_model *m, const int *list, int n);
 
 /* What the nm_break_* helpers check a run's stimulus arguments against
  * (nm_eval.check), and the first failure ("" if none). */
+/* The noise values of the last holds looked up, by hold index mod
+ * NM_NOISE_CACHE: a step evaluates the same hold's value many times (every
+ * right-hand side, every delay's source), and each costs a log and a cos. */
+#define NM_NOISE_CACHE 16
+typedef struct nm_noise_slot {
+    uint64_t seed, index;
+    double r, c;             /* Box-Muller's radius and cosine: the value is sd * r * c */
+    int used;
+} nm_noise_slot;
+
 typedef struct nm_stim_check {
     double t_end;
     char error[512];
+    nm_noise_slot noise[NM_NOISE_CACHE];
 } nm_stim_check;
 
 /* ------------------------------------------------------------ delay.c */

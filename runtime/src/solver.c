@@ -969,7 +969,7 @@ int nm__stimuli_ok(const nm_model *m, const double *p, int experiment, double t_
     if (m->next_break == NULL)
         return 1;
     /* the first breakpoint evaluates every stimulus's times */
-    nm_stim_check check = {t_end, ""};
+    nm_stim_check check = {.t_end = t_end};
     nm_eval ev = {.p = p, .experiment = experiment, .check = &check};
     m->next_break(&ev, 0.0);
     nm__format(why, len, "%s", check.error);

@@ -83,12 +83,19 @@ double nm_noise(const nm_eval *ev, double t, double sd, double dt, double seed)
     if (seed == 0.0)
         seed = 0.0; /* -0.0 and 0.0 are the same seed */
     memcpy(&seed_bits, &seed, sizeof seed_bits);
+    nm_noise_slot *slot = ev != NULL && ev->check != NULL
+                              ? &ev->check->noise[index % NM_NOISE_CACHE] : NULL;
+    if (slot != NULL && slot->used && slot->seed == seed_bits && slot->index == index)
+        return sd * slot->r * slot->c;
     uint64_t a = splitmix64(seed_bits ^ splitmix64(index));
     uint64_t b = splitmix64(a);
     /* Box-Muller with u1 in (0, 1], u2 in [0, 1). */
     double u1 = ((double)(a >> 11) + 1.0) * 0x1.0p-53;
     double u2 = (double)(b >> 11) * 0x1.0p-53;
-    return sd * sqrt(-2.0 * log(u1)) * cos(NM_TWO_PI * u2);
+    double r = sqrt(-2.0 * log(u1)), c = cos(NM_TWO_PI * u2);
+    if (slot != NULL)
+        *slot = (nm_noise_slot){seed_bits, index, r, c, 1};
+    return sd * r * c;
 }
 
 /* ------------------------------------------------------------------ table */

@@ -131,6 +131,7 @@ def test_the_python_api_reads_and_sets_arrays():
         sim.param("m.ia_gain")
     sim.set("m.ia_gain", 3e-11)
     assert sim.param("m.ia_gain") == 3e-11
+    sim.linsol("dense")  # auto would take KLU at 92 states
     data = sim.run(t_end=0.05)
     assert [n for n in data.dtype.names if n.startswith("m[")] == ["m[0].force", "m[1].force",
                                                                   "m[2].force"]

@@ -82,7 +82,7 @@ static void break_helpers(void **state)
 static void bad_arguments_stop_the_run(void **state)
 {
     (void)state;
-    nm_stim_check check = {10.0, ""};
+    nm_stim_check check = {.t_end = 10.0};
     nm_eval ev = {.experiment = -1, .check = &check};
     assert_true(isnan(nm_break_pulse(&ev, 0.0, 1.0, -0.1, HUGE_VAL, "m.nm:4:9")));
     assert_string_equal(check.error, "m.nm:4:9: pulse(t0, width, ...): the width is -0.1 s; it "
@@ -127,6 +127,26 @@ static void bad_arguments_stop_the_run(void **state)
 
 /* noise(sd, dt, seed): a pure function of (seed, hold); tolerances below
  * are five standard errors of N holds. */
+/* The run's cache of noise values gives each hold's value bit for bit as
+ * computed afresh, also when holds of two seeds share a slot. */
+static void cached_noise_is_the_noise(void **state)
+{
+    (void)state;
+    nm_stim_check check = {.t_end = 10.0};
+    nm_eval cached = {.experiment = -1, .t_seg = 0.0, .check = &check};
+    nm_eval fresh = {.experiment = -1, .t_seg = 0.0};
+    for (int pass = 0; pass < 3; pass++)
+        for (int k = 0; k < 200; k++) {
+            double t = 0.001 * k + 0.0004, seed = (double)(k % 3) + 0.5 * pass;
+            double a = nm_noise(&cached, t, 2.5, 0.001, seed), b = nm_noise(&fresh, t, 2.5, 0.001, seed);
+            assert_memory_equal(&a, &b, sizeof a);
+            double t2 = t + 0.016; /* the same slot (index + 16), another hold */
+            a = nm_noise(&cached, t2, 2.5, 0.001, seed);
+            b = nm_noise(&fresh, t2, 2.5, 0.001, seed);
+            assert_memory_equal(&a, &b, sizeof a);
+        }
+}
+
 static void noise_is_deterministic_and_gaussian(void **state)
 {
     (void)state;
@@ -169,6 +189,7 @@ int main(void)
         cmocka_unit_test(break_helpers),
         cmocka_unit_test(bad_arguments_stop_the_run),
         cmocka_unit_test(noise_is_deterministic_and_gaussian),
+        cmocka_unit_test(cached_noise_is_the_noise),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
