@@ -7,9 +7,11 @@ and its gradient over the states is a sparse map, state -> the C text of
 the partial derivative, whose compound entries are temporaries too. A
 piecewise function is differentiated piecewise (the branch the value
 takes). A delayed value is history (exact delays keep every step within
-the shortest delay, so x(t - T) does not move with the current state);
-stimuli and tables are functions of time. The runtime uses this only where
-that holds and takes differences otherwise (Padé delays, a delay of 0).
+the shortest delay, so x(t - T) does not move with the current state),
+except where a delay is 0 at run time: then it is its quantity now, whose
+gradient is emitted under that condition. Stimuli and tables are functions
+of time. The runtime takes differences where this does not hold (Padé
+delays).
 
 Not derived (the model then has no analytic Jacobian, and the solver
 takes differences): models with arrays, and a stimulus whose arguments

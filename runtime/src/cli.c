@@ -331,9 +331,14 @@ static const char *dash(const char *s)
     return s && s[0] ? s : "-";
 }
 
-/* An array's row: its name with the range of its index, pool[0..119].x. */
-static void array_name(char *buf, size_t len, const char *element, int split, int count)
+/* A row's name: an array's (count > 0) with the range of its index,
+ * pool[0..119].x; else the name. */
+static void row_name(char *buf, size_t len, const char *element, int split, int count)
 {
+    if (count <= 0) {
+        nm__format(buf, len, "%s", element);
+        return;
+    }
     const char *close = strchr(element + split, ']');
     nm__format(buf, len, "%.*s[0..%d]%s", split, element, count - 1, close ? close + 1 : "");
 }
@@ -343,12 +348,7 @@ static void param_cell(const list_ctx *c, int row, int col, char *buf, size_t le
     int i = c->idx[row];
     const nm_param_info *p = &c->m->params[i];
     switch (col) {
-    case 0:
-        if (p->count > 0)
-            array_name(buf, len, p->name, p->split, p->count);
-        else
-            nm__format(buf, len, "%s", p->name);
-        break;
+    case 0: row_name(buf, len, p->name, p->split, p->count); break;
     case 1:
         if (p->count > 1) { /* an array's values: their range */
             double lo = c->sim->p[i], hi = lo;
@@ -390,12 +390,7 @@ static void signal_cell(const list_ctx *c, int row, int col, char *buf, size_t l
 {
     const nm_signal_info *s = &c->m->signals[c->idx[row]];
     switch (col) {
-    case 0:
-        if (s->count > 0)
-            array_name(buf, len, s->name, s->split, s->count);
-        else
-            nm__format(buf, len, "%s", s->name);
-        break;
+    case 0: row_name(buf, len, s->name, s->split, s->count); break;
     case 1: nm__format(buf, len, "%s", kind_name(s->kind)); break;
     case 2: nm__format(buf, len, "%s", dash(s->unit)); break;
     default: nm__format(buf, len, "%s", dash(s->where)); break;

@@ -91,6 +91,18 @@ static nm_status central(nm_sim *sim, point *pt, double *J)
     return NM_OK;
 }
 
+nm_status nm__jacobian_entries_check(nm_sim *sim)
+{
+    const nm_model *m = sim->model;
+    for (int k = 0; k < m->n_jac; k++)
+        if (m->jac_entry_row[k] < 0 || m->jac_entry_row[k] >= m->n_state
+            || m->jac_entry_col[k] < 0 || m->jac_entry_col[k] >= m->n_state)
+            return nm__fail(sim, NM_ERR_SOLVER, "model error: a derived Jacobian entry "
+                            "(%d, %d) is outside the model's %d states", m->jac_entry_row[k],
+                            m->jac_entry_col[k], m->n_state);
+    return NM_OK;
+}
+
 nm_status nm_sim_jacobian(nm_sim *sim, const double *x, int derived, double *J)
 {
     if (sim == NULL || J == NULL)
@@ -102,8 +114,11 @@ nm_status nm_sim_jacobian(nm_sim *sim, const double *x, int derived, double *J)
     if (derived && m->jacobian == NULL)
         return nm__fail(sim, NM_ERR_USAGE, "the model has no derived Jacobian (arrays, or a "
                         "stimulus of a state): the solver takes differences");
+    nm_status st = derived ? nm__jacobian_entries_check(sim) : NM_OK;
+    if (st)
+        return st;
     point pt;
-    nm_status st = point_init(&pt, sim, x);
+    st = point_init(&pt, sim, x);
     size_t n = (size_t)m->n_state;
     if (st == NM_OK && derived) {
         double *values = malloc((m->n_jac > 0 ? (size_t)m->n_jac : 1) * sizeof *values);

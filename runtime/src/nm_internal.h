@@ -62,6 +62,9 @@ void nm__sparse_pattern(const nm_sparse *S, sunindextype *colptr, sunindextype *
 int nm__sparse_jacobian(const nm_sparse *S, nm__rhs_fn f, void *data, double t, double min_inc,
                         double *y, const double *fy, const double *w, double *ftmp,
                         double *values);
+/* The model's derived Jacobian entries all name its states (jacobian.c);
+ * else NM_ERR_SOLVER with the first that does not. */
+nm_status nm__jacobian_entries_check(nm_sim *sim);
 /* Where each of n_entry entries (rows[k], cols[k]) is in the pattern's
  * values; NULL: one is not in it (or no memory). The caller frees it. */
 long *nm__sparse_slots(const nm_sparse *S, int n_entry, const int *rows, const int *cols);

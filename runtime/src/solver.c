@@ -336,7 +336,6 @@ static int analytic_jacobian(sunrealtype t, N_Vector y, N_Vector fy, SUNMatrix J
     if (r->sim->stop != NULL && *r->sim->stop != 0)
         return -1;
     double *x = N_VGetArrayPointer(y), *J_k = r->jac_values;
-    nm__delays_bind(r->delays, x);
     if (m->jacobian(&r->ev, t, x, J_k) != 0)
         return -1;
     for (int k = 0; k < m->n_jac; k++)
@@ -371,12 +370,9 @@ static nm_status use_analytic_jacobian(nm_run *r)
     r->jac_values = malloc((size_t)(m->n_jac > 0 ? m->n_jac : 1) * sizeof *r->jac_values);
     if (r->jac_values == NULL)
         return nm__fail(r->sim, NM_ERR_MEMORY, "out of memory");
-    for (int k = 0; k < m->n_jac; k++)
-        if (m->jac_entry_row[k] < 0 || m->jac_entry_row[k] >= m->n_state
-            || m->jac_entry_col[k] < 0 || m->jac_entry_col[k] >= m->n_state)
-            return nm__fail(r->sim, NM_ERR_SOLVER, "model error: a derived Jacobian entry "
-                            "(%d, %d) is outside the model's %d states", m->jac_entry_row[k],
-                            m->jac_entry_col[k], m->n_state);
+    nm_status st = nm__jacobian_entries_check(r->sim);
+    if (st)
+        return st;
     if (r->sparse != NULL) {
         r->jac_slot = nm__sparse_slots(r->sparse, m->n_jac, m->jac_entry_row, m->jac_entry_col);
         if (r->jac_slot == NULL)

@@ -260,8 +260,9 @@ typedef struct nm_model {
     /* The Jacobian's pattern, one row per state row of the generated tables
      * (in order); NULL: unknown (the solver's matrix is dense). */
     const nm_jac_row *jac_rows;
-    /** The Jacobian d(x')/dx by the compiler's derivatives, with every
-     * delayed value held (NULL: none; the solver takes differences):
+    /** The Jacobian d(x')/dx by the compiler's derivatives, each delayed
+     * value history (a delay of 0: its quantity now) (NULL: none; the
+     * solver takes differences):
      * J[k] = d dx[jac_entry_row[k]] / d x[jac_entry_col[k]], k < n_jac, at
      * (t, x); returns 0. Models without arrays only. */
     int n_jac;
