@@ -17,7 +17,7 @@ ARRAYS = {"fuglevand1993.nm", "reflex_pool_array.nm"}  # no derived Jacobian (ye
 # ~1e-8 of an entry where the model is smooth; entries far below their
 # row's largest are differences of nearly equal sums, so are compared with
 # that row's scale, and a row of zeros (a clipped rate) differences to
-# rounding noise of ~1e-10 (SI).
+# rounding noise, up to 1.2e-9 (SI) measured on the stance model.
 RTOL, ROW_TOL, ATOL = 1e-6, 1e-7, 1e-8
 
 
