@@ -77,26 +77,25 @@ def delay_audit(ir) -> str:
             times[d.index] = evaluate(d.time, env)
         except (NotConstantError, ArithmeticError, ValueError):
             pass
-    shortest = min((v for v in times.values() if v > 0), default=None)
     lines = []
     for d in ir.delays:
         t = times.get(d.index)
         t_default = f"{t * 1e3:g} ms by default" if t is not None else "set at run time"
         hist = "the declared history" if d.history is not None else \
             "the delayed quantity's value at t = 0, held"
-        cap = f"; caps the solver's step at {t * 1e3:g} ms" if t is not None and t == shortest else ""
         each = f" (one per element: {d.size} delays)" if d.size else ""
         lines.append(f"{d.pos}: {d.text}{each}\n"
-                     f"    T = {d.time_text} ({t_default}); before t = T: {hist}{cap}")
+                     f"    T = {d.time_text} ({t_default}); before t = T: {hist}")
     lines.append(
         "mode exact (the default): each value is read from CVODE's own interpolating\n"
         "    polynomial of the accepted step that covers t - T (order <= 5, as accurate as\n"
-        "    the solver), kept for the longest delay's window only; the solver's step is\n"
-        "    capped at the shortest delay, and it stops at the discontinuities the\n"
-        "    history start and delayed stimuli cause (sums of up to 5 delays, stimulus\n"
-        "    corners + T).\n"
+        "    the solver), kept for the longest delay's window only; a step longer than\n"
+        "    the delay reads t - T inside itself from the step before, extrapolated, and\n"
+        "    the solver keeps that within its tolerance; it stops at the discontinuities\n"
+        "    the history start and delayed stimuli cause (sums of up to 5 delays,\n"
+        "    stimulus corners + T).\n"
         "mode pade:N (--delays pade:N): each delay is an N-state all-pass Padé filter,\n"
-        "    started at rest at its history value; no step cap; for linear analysis.")
+        "    started at rest at its history value; for linear analysis.")
     return "\n".join(lines)
 
 

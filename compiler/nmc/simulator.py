@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import ctypes
 import io
+import math
 from pathlib import Path
 
 
@@ -80,7 +81,7 @@ class Simulator:
             ("nm_rows_width", I, [P]), ("nm_rows_data", ctypes.POINTER(D), [P]),
             ("nm_rows_name", S, [P, I]), ("nm_sim_set_linsol", None, [P, I]),
             ("nm_sim_stats", None, [P, ctypes.POINTER(_Stats)]),
-            ("nm_sim_set_jacobian", None, [P, I]),
+            ("nm_sim_set_jacobian", None, [P, I]), ("nm_sim_set_max_step", I, [P, D]),
             ("nm_sim_jacobian", I, [P, ctypes.POINTER(D), I, ctypes.POINTER(D)]),
             ("nm_sim_initial", I, [P, ctypes.POINTER(D)]),
         ]:
@@ -123,6 +124,11 @@ class Simulator:
         if kind not in kinds:
             raise SimulationError(f"linsol: expected auto, dense or klu, got {kind!r}")
         self._lib.nm_sim_set_linsol(self._sim, kinds.index(kind))
+
+    def max_step(self, h: float = math.inf):
+        """The solver's longest step, s, for the runs that follow (as
+        --max-step; inf, the default: none)."""
+        self._check(self._lib.nm_sim_set_max_step(self._sim, float(h)))
 
     def jacobian_kind(self, kind: str):
         """How the solver gets the Jacobian for the runs that follow: "auto"

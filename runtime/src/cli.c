@@ -19,7 +19,7 @@ typedef struct nm_cli {
     int list, help, stats;
     const char *experiment, *variant, *out, *record;
     const char *t_end, *sample, *rtol, *atol, *delays, *start, *params, *linsol,
-               *jacobian;
+               *jacobian, *max_step;
     int n_set;
     const char **set;          /* argc entries, the --set values in order */
     nm__live_flags live;       /* --lcm, --channel, --lcm-rate, --realtime, --lcm-log */
@@ -35,7 +35,7 @@ static const nm__cli_option options[] = {
     {"--start", NM__OPT_VALUE},     {"--params", NM__OPT_VALUE},   {"--lcm", NM__OPT_VALUE},
     {"--channel", NM__OPT_VALUE},   {"--lcm-rate", NM__OPT_VALUE}, {"--realtime", NM__OPT_OPTIONAL},
     {"--lcm-log", NM__OPT_VALUE},   {"--linsol", NM__OPT_VALUE},   {"--stats", NM__OPT_FLAG},
-    {"--jacobian", NM__OPT_VALUE},
+    {"--jacobian", NM__OPT_VALUE},  {"--max-step", NM__OPT_VALUE},
 };
 
 int nm__cli_error(int code, const char *fmt, ...)
@@ -119,6 +119,7 @@ static void store(nm_cli *cli, const char *name, const char *value)
     else if (strcmp(name, "--delays") == 0) cli->delays = value;
     else if (strcmp(name, "--linsol") == 0) cli->linsol = value;
     else if (strcmp(name, "--jacobian") == 0) cli->jacobian = value;
+    else if (strcmp(name, "--max-step") == 0) cli->max_step = value;
     else if (strcmp(name, "--start") == 0) cli->start = value;
     else if (strcmp(name, "--params") == 0) cli->params = value;
     else if (strcmp(name, "--lcm") == 0) cli->live.lcm = value;
@@ -213,9 +214,10 @@ static void print_help(const nm_model *m)
           "  --out FILE          write the CSV to FILE ('-': standard output, the default);\n"
           "                      FILE.npy: NumPy binary, one named field per signal (SI;\n"
           "                      beyond ~300 signals np.load needs max_header_size=)\n"
-          "  --delays MODE       exact (default: stored history, solver steps capped at the\n"
-          "                      shortest delay) or pade:N (each delay an N-state Padé\n"
-          "                      filter, N = 1..8)\n"
+          "  --delays MODE       exact (default: stored history; a step longer than a\n"
+          "                      delay extrapolates it within the tolerances) or pade:N\n"
+          "                      (each delay an N-state Padé filter, N = 1..8)\n"
+          "  --max-step DT       the solver's longest step (default: none)\n"
           "  --stats             after the run, what the solver did, on stderr (steps,\n"
           "                      right-hand sides, Jacobians, failures, restarts, time)\n"
           "  --linsol KIND       the solver's linear algebra: dense, klu (sparse, the\n"
@@ -634,6 +636,12 @@ static int configure(nm_sim *sim, const nm_model *m, const nm_cli *cli)
             return usage_error("%s", err);
         if ((st = nm_sim_set_tolerances(sim, rtol, atol)))
             return usage_error("%s", nm_sim_error(sim));
+    }
+    if (cli->max_step) {
+        if ((st = parse_time(m, "--max-step", cli->max_step, &t, err, sizeof err)))
+            return usage_error("%s", err);
+        if ((st = nm_sim_set_max_step(sim, t)))
+            return usage_error("--max-step: %s", nm_sim_error(sim));
     }
     if (cli->start) {
         if (strcmp(cli->start, "equilibrium") != 0 && strcmp(cli->start, "initial") != 0)

@@ -6,8 +6,10 @@
  * ring buffer that holds only the longest delay's window. A delayed value
  * x(t - T) is that polynomial evaluated at t - T, with the delayed quantity
  * recomputed from the interpolated past state, so the history is exactly as
- * accurate as CVODE's own dense output. The solver's step is capped at the
- * shortest delay, so t - T always falls in an accepted step. Before t = 0
+ * accurate as CVODE's own dense output. A step longer than the shortest
+ * delay reads t - T inside itself from the last step's polynomial,
+ * extrapolated (CVODE's own predictor); the solver compares that with the
+ * step it took and keeps the difference within its tolerance. Before t = 0
  * the declared history (or x at 0) is used; the discontinuities the history
  * start introduces (at sums of up to NM_DELAY_ORDER delays) and the jumps of
  * stimuli that reach a delayed quantity directly (at corner + T) are
@@ -52,6 +54,11 @@ struct nm_delay_line {
     double *coef;               /* cap * NM_DELAY_NCOEF * n */
     double *scratch;            /* NM_DELAY_DEPTH * n interpolated past states */
     int depth;
+    /* Steps longer than the shortest delay read their own span from the
+     * last step's polynomial, extrapolated: the furthest time since the
+     * last stored step that a lookup reached (-HUGE_VAL: none). */
+    double t_extrapolated;
+    unsigned char *read;        /* n: does some delay read state k? */
     /* Breakpoints: sorted sums of delays; a sum of one delay is a jump of
      * x'' (a restart), of several a jump of a higher derivative (a kink). */
     int n_shift;
@@ -201,8 +208,15 @@ nm_status nm__delays_create(nm_sim *sim, nm_delay_mode mode, int order, double t
     L->u_stamp = calloc(nd, sizeof *L->u_stamp);
     L->scratch = calloc(NM_DELAY_DEPTH * n, sizeof *L->scratch);
     L->pert = calloc(nd, sizeof *L->pert);
-    if (!L->T || !L->hist0 || !L->hist0_state || !L->u || !L->u_stamp || !L->scratch || !L->pert)
+    L->read = calloc(n, 1);
+    if (!L->T || !L->hist0 || !L->hist0_state || !L->u || !L->u_stamp || !L->scratch || !L->pert
+        || !L->read)
         return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    for (int i = 0; i < L->nd; i++) {
+        const nm_delay_info *d = &m->delays[i];
+        for (int r = 0; r < (d->states != NULL ? d->n_states : L->n); r++)
+            L->read[d->states != NULL ? d->states[r] : r] = 1;
+    }
     m->delay_times(sim->p, L->T);
     L->t_min = HUGE_VAL;
     for (int i = 0; i < L->nd; i++) {
@@ -244,6 +258,7 @@ void nm__delays_free(nm_delay_line *L)
     free(L->shift);
     free(L->scratch);
     free(L->pert);
+    free(L->read);
     free(L->u_stamp);
     free(L->u);
     free(L->hist0_state);
@@ -257,7 +272,7 @@ int nm__delays_n_aug(const nm_delay_line *L)
     return (L != NULL && L->mode == NM_DELAY_PADE) ? L->nd * L->order : 0;
 }
 
-double nm__delays_max_step(const nm_delay_line *L)
+double nm__delays_shortest(const nm_delay_line *L)
 {
     return (L != NULL && L->mode == NM_DELAY_EXACT) ? L->t_min : HUGE_VAL;
 }
@@ -324,9 +339,22 @@ double *nm__delays_new_step(nm_delay_line *L, double t, int q, double t_oldest_n
     return L->coef + (size_t)slot * NM_DELAY_NCOEF * (size_t)L->n;
 }
 
+/* State k at s from the polynomial of the step in slot (Horner in s - t_j). */
+static double step_value(const nm_delay_line *L, int slot, int k, double s)
+{
+    const double *c = L->coef + (size_t)slot * NM_DELAY_NCOEF * (size_t)L->n;
+    double dt = s - L->t_step[slot];
+    int q = L->q_step[slot];
+    double v = c[(size_t)q * (size_t)L->n + (size_t)k];
+    for (int j = q - 1; j >= 0; j--)
+        v = v * dt + c[(size_t)j * (size_t)L->n + (size_t)k];
+    return v;
+}
+
 /* The states delay i reads at s, from the step polynomial that covers s
- * (Horner in s - t_j); the others in xs are left as they are. */
-static void interpolate(const nm_delay_line *L, int i, double s, double *xs)
+ * (or, past the last, that one's extrapolated); the others in xs are left
+ * as they are. */
+static void interpolate(nm_delay_line *L, int i, double s, double *xs)
 {
     int lo = 0, hi = L->count - 1;
     while (lo < hi) { /* first step that ends at or after s */
@@ -337,18 +365,38 @@ static void interpolate(const nm_delay_line *L, int i, double s, double *xs)
             hi = mid;
     }
     int slot = (L->head + lo) % L->cap;
-    const double *c = L->coef + (size_t)slot * NM_DELAY_NCOEF * (size_t)L->n;
-    double dt = s - L->t_step[slot];
-    int q = L->q_step[slot];
+    if (s > L->t_step[slot] && s > L->t_extrapolated)
+        L->t_extrapolated = s;
     const nm_delay_info *d = &L->model->delays[i];
     int m = d->states != NULL ? d->n_states : L->n;
     for (int r = 0; r < m; r++) {
         int k = d->states != NULL ? d->states[r] : r;
-        double v = c[(size_t)q * (size_t)L->n + (size_t)k];
-        for (int j = q - 1; j >= 0; j--)
-            v = v * dt + c[(size_t)j * (size_t)L->n + (size_t)k];
-        xs[k] = v;
+        xs[k] = step_value(L, slot, k, s);
     }
+}
+
+double nm__delays_extrapolation_error(nm_delay_line *L, const double *w, double *reach, int *order)
+{
+    double t_x = L != NULL && L->mode == NM_DELAY_EXACT ? L->t_extrapolated : -HUGE_VAL;
+    if (t_x == -HUGE_VAL || L->count < 2)
+        return -1.0;
+    L->t_extrapolated = -HUGE_VAL;
+    int now = (L->head + L->count - 1) % L->cap, before = (L->head + L->count - 2) % L->cap;
+    if (t_x > L->t_step[now]) /* reached by a longer attempt CVODE rejected */
+        t_x = L->t_step[now];
+    *reach = t_x - L->t_step[before];
+    *order = L->q_step[before];
+    /* Only the states some delay reads count (NULL states: all of them). */
+    double sum = 0.0;
+    int n_read = 0;
+    for (int k = 0; k < L->n; k++) {
+        if (!L->read[k])
+            continue;
+        double e = (step_value(L, now, k, t_x) - step_value(L, before, k, t_x)) * w[k];
+        sum += e * e;
+        n_read++;
+    }
+    return n_read > 0 ? sqrt(sum / n_read) : 0.0;
 }
 
 void nm__delays_start(nm_delay_line *L, const nm_eval *ev, const double *x0, double *z0)
@@ -360,6 +408,7 @@ void nm__delays_start(nm_delay_line *L, const nm_eval *ev, const double *x0, dou
     L->error[0] = '\0';
     L->count = 0;
     L->head = 0;
+    L->t_extrapolated = -HUGE_VAL;
     if (L->mode == NM_DELAY_EXACT) {
         /* A zero-order "step" at t = 0 holds x0, so a lookup at 0 is exact. */
         double *c = nm__delays_new_step(L, 0.0, 0, 0.0);

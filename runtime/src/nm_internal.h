@@ -28,6 +28,7 @@ struct nm_sim {
     double t_end_user;          /* NaN unless nm_sim_set_t_end was called */
     double sample_user;         /* NaN unless nm_sim_set_sample was called */
     double rtol, atol;
+    double max_step;            /* the solver's longest step (s), HUGE_VAL: none */
     nm_delay_mode delay_mode;
     nm_linsol linsol;           /* the solver's linear algebra: auto, dense or klu */
     nm_jacobian jacobian;       /* the compiler's derivatives where they hold, or differences */
@@ -186,7 +187,7 @@ nm_status nm__check_params(nm_sim *sim);
 
 /* Everything a run can be refused for before it starts (nm_sim_run checks
  * it; nm_main before it opens --out): the params (nm__check_params), a
- * length, sample interval and exact-delay step cap that cannot finish
+ * length, sample interval and longest step that cannot finish
  * (NM_MAX_*), and the stimuli's arguments at t = 0. */
 nm_status nm__check_run(nm_sim *sim);
 /* Are the stimuli's times sound with params p in experiment (index, -1:
@@ -208,12 +209,12 @@ int nm__repeated_signal(const nm_model *m, const int *list, int n);
 
 /* Runs that cannot finish are refused before they start (nm__check_run,
  * the noise helper). Measured on a one-state model: a CSV row costs 2 us,
- * a step capped by an exact delay 3 us, a restart at a noise hold 14 us, so
+ * a step 3 us, a restart at a noise hold 14 us, so
  * even that model would need 4 GB of CSV, 45 min, or 20 min at these
  * limits, and real models many times more: a slip (a unit, an exponent),
  * not a plan. */
 #define NM_MAX_ROWS 1e8         /* t_end / sample */
-#define NM_MAX_CAPPED_STEPS 1e9 /* t_end / the shortest exact delay, which caps the step */
+#define NM_MAX_CAPPED_STEPS 1e9 /* t_end / the user's longest step */
 #define NM_MAX_RESTARTS 1e8     /* t_end / a noise hold (each hold restarts the solver) */
 
 /* ----------------------------------------------------------- stimuli.c */
@@ -247,8 +248,8 @@ nm_status nm__delays_create(nm_sim *sim, nm_delay_mode mode, int pade_order, dou
 void nm__delays_free(nm_delay_line *L);
 /* Extra solver states (Padé filters), 0 in exact mode. */
 int nm__delays_n_aug(const nm_delay_line *L);
-/* The solver's step cap: the shortest positive delay (exact mode), else HUGE_VAL. */
-double nm__delays_max_step(const nm_delay_line *L);
+/* The shortest positive delay (exact mode), else HUGE_VAL. */
+double nm__delays_shortest(const nm_delay_line *L);
 /* Why a delayed lookup failed, NULL if none did. */
 const char *nm__delays_error(const nm_delay_line *L);
 /* Start a run: the history holds x0 at t = 0; in Padé mode z0 (the
@@ -258,6 +259,14 @@ void nm__delays_start(nm_delay_line *L, const nm_eval *ev, const double *x0, dou
  * writes d^k x/dt^k (t) / k! for k = 0..q at stride n_state. Steps older than
  * t_oldest_needed minus the longest delay are dropped. NULL: out of memory. */
 double *nm__delays_new_step(nm_delay_line *L, double t, int q, double t_oldest_needed);
+/* After a step is stored: how far the lookups of that step reached past the
+ * step before (*reach, s) and the RMS, weighted by w (1 / CVODE's
+ * tolerance per state), of the states delays read at that time, from the
+ * step's polynomial minus the extrapolated one (of order *order) they were
+ * given. -1 when no
+ * lookup extrapolated. */
+double nm__delays_extrapolation_error(nm_delay_line *L, const double *w, double *reach,
+                                      int *order);
 /* Ignore declared histories: before t = T every delay reads its quantity's
  * value at t = 0 (a run started at an equilibrium). */
 void nm__delays_without_history(nm_delay_line *L);

@@ -103,6 +103,7 @@ nm_sim *nm_sim_create(const nm_model *model)
     sim->sample_user = NAN;
     sim->rtol = 1e-6;
     sim->atol = 1e-9;
+    sim->max_step = HUGE_VAL;
     apply_params(sim);
     return sim;
 }
@@ -122,6 +123,7 @@ nm_sim *nm__sim_clone(const nm_sim *src)
     sim->sample_user = src->sample_user;
     sim->rtol = src->rtol;
     sim->atol = src->atol;
+    sim->max_step = src->max_step;
     sim->delay_mode = src->delay_mode;
     sim->linsol = src->linsol;
     sim->jacobian = src->jacobian;
@@ -430,6 +432,17 @@ void nm_sim_stats(const nm_sim *sim, nm_stats *out)
         memset(out, 0, sizeof *out);
     else
         *out = sim->stats;
+}
+
+nm_status nm_sim_set_max_step(nm_sim *sim, double max_step)
+{
+    if (sim == NULL)
+        return NM_ERR_USAGE;
+    if (!(max_step > 0.0))
+        return nm__fail(sim, NM_ERR_USAGE, "the longest step must be a time > 0, got %g",
+                        max_step);
+    sim->max_step = max_step;
+    return NM_OK;
 }
 
 void nm_sim_set_jacobian(nm_sim *sim, nm_jacobian jacobian)

@@ -23,6 +23,8 @@
 #define NM_MAX_STEPS 50000L
 /* Error-test failures allowed in one step (CVODE: 7), each cutting h by up to 10. */
 #define NM_MAX_ERR_FAILS 20
+/* The extrapolated past's error allowed, in CVODE's weighted norm. */
+#define NM_EXTRAPOLATION_TOL 0.5
 
 /* Passed to sun_check for a constructor that returned NULL. */
 #define NM_SUN_NULL INT_MIN
@@ -40,6 +42,8 @@ typedef struct nm_run {
     int n_solve;               /* model states + Padé filter states */
     int record_steps;          /* exact delays: step one at a time, keep each polynomial */
     double t_step_prev;        /* end of the step before the last (oldest lookup time) */
+    double t_min_delay;        /* the shortest positive delay (exact mode), else HUGE_VAL */
+    double reach;              /* how far a step may extrapolate the past (control_reach) */
     /* SUNDIALS objects, created in this order and freed in reverse. */
     SUNContext ctx;
     N_Vector y, ele, ewt, dky;
@@ -523,6 +527,13 @@ static nm_status linear_solver(nm_run *r, sunindextype n)
     return sun_check(r, r->LS ? 0 : NM_SUN_NULL, "SUNLinSol_Dense");
 }
 
+/* The user's longest step, or the one the delays' extrapolation allows. */
+static nm_status set_max_step(nm_run *r)
+{
+    double h = fmin(r->sim->max_step, r->t_min_delay + r->reach);
+    return isfinite(h) ? sun_check(r, CVodeSetMaxStep(r->cvode, h), "CVodeSetMaxStep") : NM_OK;
+}
+
 static nm_status solver_create(nm_run *r, double rtol, double atol)
 {
     const nm_model *m = r->model;
@@ -599,12 +610,37 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
     if ((st = sun_check(r, CVodeSetMaxErrTestFails(r->cvode, NM_MAX_ERR_FAILS),
                         "CVodeSetMaxErrTestFails")))
         return st;
-    /* Exact delays: a step no longer than the shortest delay keeps t - T in
-     * accepted history. */
-    double h_max = nm__delays_max_step(r->delays);
-    if (isfinite(h_max) && (st = sun_check(r, CVodeSetMaxStep(r->cvode, h_max), "CVodeSetMaxStep")))
+    /* Exact delays: CVODE's step grows at most 10x a step, so the first
+     * step past the shortest delay reaches little beyond it unchecked;
+     * control_reach takes it from there. */
+    r->t_min_delay = nm__delays_shortest(r->delays);
+    r->reach = HUGE_VAL;
+    return set_max_step(r);
+}
+
+/*
+ * Exact delays past the shortest one, T: a step longer than T reads its
+ * own span's past from the step before, extrapolated. Once CVODE has the
+ * step, the delayed states that step was given are compared with its own
+ * polynomial; the next step may reach as far past its start as keeps that
+ * difference (~ reach^(q+1)) at NM_EXTRAPOLATION_TOL of CVODE's tolerance,
+ * growing at most 2x a step, so the past is as accurate as stored history.
+ */
+static nm_status control_reach(nm_run *r)
+{
+    double reach = 0.0;
+    int q = 0;
+    nm_status st;
+    if ((st = sun_check(r, CVodeGetErrWeights(r->cvode, r->ele), "CVodeGetErrWeights")))
         return st;
-    return NM_OK;
+    double e = nm__delays_extrapolation_error(r->delays, N_VGetArrayPointer(r->ele), &reach, &q);
+    if (e < 0.0)
+        return NM_OK;
+    double fac = e > 0.0 ? 0.9 * pow(NM_EXTRAPOLATION_TOL / e, 1.0 / (q + 1)) : 2.0;
+    fac = fmin(2.0, fmax(0.2, fac));
+    if (e > NM_EXTRAPOLATION_TOL || reach * fac > r->reach)
+        r->reach = reach * fac;
+    return set_max_step(r);
 }
 
 static void run_free(nm_run *r)
@@ -735,11 +771,16 @@ static nm_status advance(nm_run *r, double tout)
     nm_status st;
     if ((st = sun_check(r, CVodeGetCurrentTime(r->cvode, &tret), "CVodeGetCurrentTime")))
         return st;
-    while (tret < tout) { /* a signal: the right-hand side fails the step */
+    for (long steps = 0; tret < tout; steps++) { /* a signal: the right-hand side fails the step */
+        if (steps == NM_MAX_STEPS) { /* CV_NORMAL's limit, one step at a time */
+            nm__format(r->cvode_msg, sizeof r->cvode_msg, "At t = %g, mxstep steps taken "
+                       "before reaching tout.", tret);
+            return sun_check(r, CV_TOO_MUCH_WORK, "CVode");
+        }
         if ((st = solver_status(r, sun_check(r, CVode(r->cvode, tout, r->y, &tret, CV_ONE_STEP),
                                              "CVode"))))
             return st;
-        if ((st = record_step(r, tret)))
+        if ((st = record_step(r, tret)) || (st = control_reach(r)))
             return st;
     }
     return sun_check(r, CVodeGetDky(r->cvode, tout, 0, r->y), "CVodeGetDky");
@@ -927,27 +968,10 @@ static nm_status check_run(nm_sim *sim, double t_end, double sample)
         return nm__fail(sim, NM_ERR_USAGE, "%g s sampled every %g s is %.3g rows, more than %.0e "
                         "(a longer sample interval or a shorter run)", t_end, sample,
                         t_end / sample, NM_MAX_ROWS);
-    /* Exact delays cap the step at the shortest positive one (a zero delay
-     * is exact and caps nothing). Non-finite delays are nm__delays_create's. */
-    if (m->n_delay > 0 && sim->delay_mode == NM_DELAY_EXACT) {
-        double *T = malloc((size_t)m->n_delay * sizeof *T);
-        if (T == NULL)
-            return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
-        m->delay_times(sim->p, T);
-        int k = -1;
-        for (int i = 0; i < m->n_delay; i++)
-            if (T[i] > 0.0 && (k < 0 || T[i] < T[k]))
-                k = i;
-        if (k >= 0 && t_end / T[k] > NM_MAX_CAPPED_STEPS)
-            st = nm__fail(sim, NM_ERR_USAGE, "%s (%s): exact delays cap the solver's step at the "
-                          "shortest delay, %g s, so %g s take at least %.3g steps, more than "
-                          "%.0e (a longer delay, a shorter run, or --delays pade:N)",
-                          m->delays[k].text, m->delays[k].where, T[k], t_end, t_end / T[k],
-                          NM_MAX_CAPPED_STEPS);
-        free(T);
-        if (st != NM_OK)
-            return st;
-    }
+    if (t_end / sim->max_step > NM_MAX_CAPPED_STEPS)
+        return nm__fail(sim, NM_ERR_USAGE, "the longest step, %g s, makes %g s at least %.3g steps, "
+                        "more than %.0e (a larger max step or a shorter run)", sim->max_step,
+                        t_end, t_end / sim->max_step, NM_MAX_CAPPED_STEPS);
     char why[NM_ERRLEN];
     if (!nm__stimuli_ok(m, sim->p, sim->experiment, t_end, why, sizeof why))
         return nm__fail(sim, NM_ERR_USAGE, "%s", why);

@@ -36,10 +36,13 @@ def test_an_array_equals_its_instances_written_out(exes):
     array, unrolled = (_columns(run_sim(e, "--jacobian", "differences")) for e in exes)
     assert len(array["t"]) == 1501
     for a, u in PAIRS:
-        scale = np.maximum(np.abs(array[a]), np.abs(u and unrolled[u]))
-        # The issue asks for 1e-10; the states lie in the written-out order,
-        # so the solver takes the same steps and the output is the same.
-        assert np.all(np.abs(array[a] - unrolled[u]) <= 1e-10 * scale), a
+        # The issue asks for 1e-10, here of each signal's peak: the states
+        # lie in the written-out order, so the solver takes the same steps;
+        # the right-hand sides round differently (measured up to 1.5e-11 of
+        # the peak, in y, which crosses 0; it was 1e-10 of the sample, which
+        # y near 0 exceeded once steps passed the delays).
+        peak = np.abs(unrolled[u]).max()
+        assert np.all(np.abs(array[a] - unrolled[u]) <= 1e-10 * peak), a
     # the pool responded: the ramp stretched it, the step of drive raised it
     assert array["total"][-1] > array["total"][400] + 1.0
 

@@ -17,6 +17,8 @@ HERE = Path(__file__).parent
     (["--t-end", "-1"], None),
     (["--sample", "2 m"], None),
     (["--experiment", "nope"], None),
+    (["--max-step", "0"], "error: --max-step: the longest step must be a time > 0, got 0"),
+    (["--max-step", "2 kg"], "error: --max-step: 2 kg is kg (mass), --max-step needs s (time)"),
 ])
 def test_bad_arguments_give_one_line_and_nonzero_exit(sim, args, message):
     r = sim("decay", *args)

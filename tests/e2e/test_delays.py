@@ -12,6 +12,7 @@ from scipy.optimize import curve_fit
 from scipy.special import lambertw
 
 from conftest import REPO, run_sim
+from nmc.simulator import Simulator
 
 HERE = Path(__file__).parent
 TIGHT = ("--rtol", "1e-8", "--atol", "1e-12")
@@ -25,12 +26,14 @@ def models(nmc_build):
 
 def unit_dde(t, k=1.0, T=1.0):
     """x' = -k x(t - T), x = 1 for t <= 0, by the method of steps:
-    x(t) = sum over j with t >= (j-1)T of (-k)^j (t - (j-1)T)^j / j!."""
+    x(t) = sum over j with t >= (j-1)T of (-k)^j (t - (j-1)T)^j / j!
+    (each term through logarithms: with a short delay j reaches hundreds)."""
     t = np.asarray(t, dtype=float)
-    out = np.zeros_like(t)
-    for j in range(int(t.max() / T) + 3):
+    out = np.ones_like(t)
+    for j in range(1, int(t.max() / T) + 3):
         s = t - (j - 1) * T
-        out += np.where(s >= 0, (-k) ** j * np.maximum(s, 0) ** j / math.factorial(j), 0.0)
+        log_term = j * np.log(k * np.maximum(s, 1e-300)) - math.lgamma(j + 1)
+        out += np.where(s > 0, (-1) ** j * np.exp(log_term), 0.0)
     return out
 
 
@@ -81,6 +84,42 @@ def test_unit_dde_error_falls_with_tolerance(models):
         errors.append(rel_error(x, unit_dde(t)))
     assert errors[0] > errors[1] > errors[2]
     assert errors[2] < errors[0] / 100
+
+
+@pytest.mark.parametrize("T, t_end", [(0.01, 3.0), (0.002, 2.0)])
+def test_steps_longer_than_the_delay_keep_the_tolerance(models, T, t_end):
+    """A delay far shorter than the solution's time scale: the solver steps
+    past it, reading the past inside each step from the step before,
+    extrapolated. The error stays within a small multiple of rtol (measured
+    0.4-2.6x) at every tolerance, and the steps are several delays long
+    (measured 40-158 steps, against 306-1,016 with --max-step T)."""
+    for rtol in (1e-5, 1e-7, 1e-9):
+        r = run_sim(models["dde_unit"], "--set", f"T={T}", "--t-end", t_end, "--rtol", rtol,
+                    "--atol", rtol * 1e-3, "--stats")
+        assert r.code == 0, r.stderr
+        t, x = r.column("t"), r.column("x")
+        assert rel_error(x, unit_dde(t, T=T)) < 5 * rtol
+        steps = int(r.stderr.split("stats: ")[1].split(" steps")[0])
+        assert steps < 0.6 * t_end / T  # a capped run takes at least t_end / T
+
+
+def test_he_muscle_steps_past_its_delays_with_the_error_unchanged():
+    """He 2001's muscle (delays 1.5-6 ms) at the default rtol 1e-6: steps
+    past the delays give the error against a tight run of steps capped at
+    the shortest delay (measured 3.22e-6 against 3.23e-6, relative to each
+    signal's peak) in about half the steps (1,184 against 2,162)."""
+    sim = Simulator(REPO / "models" / "he2001" / "single_muscle.nm", experiment="ramp_hold")
+    ref = sim.run(rtol=1e-10, atol=1e-13)
+
+    def error(data):
+        return max(np.abs(data[n] - ref[n]).max() / np.abs(ref[n]).max() for n in ref.dtype.names[1:])
+    free = sim.run(rtol=1e-6, atol=1e-9)
+    free_steps = sim.stats()["steps"]
+    sim.max_step(1.5e-3)
+    capped = sim.run()
+    capped_steps = sim.stats()["steps"]
+    assert error(free) <= 1.05 * error(capped)
+    assert free_steps < 0.6 * capped_steps
 
 
 def test_declared_history_gives_closed_form(models):

@@ -269,19 +269,15 @@ def test_runs_that_cannot_finish_are_refused_up_front(model, build, tmp_path):
     assert refused(run([PENDULUM, "--t-end", "1e300", "--out", out], timeout=20)) == (
         "1e+300 s sampled every 0.001 s is 1e+303 rows, more than 1e+08 (a longer sample "
         "interval or a shorter run)")
-    assert refused(run([PENDULUM, "--t-end", "1e300", "--sample", "1e297", "--out", out],
-                       timeout=20)) == (
-        "delay(theta, tau) (pendulum_reflex.nm:17): exact delays cap the solver's step at the "
-        "shortest delay, 0.035 s, so 1e+300 s take at least 2.86e+301 steps, more than 1e+09 "
-        "(a longer delay, a shorter run, or --delays pade:N)")
+    assert refused(run([PENDULUM, "--max-step", "1e-290", "--out", out], timeout=20)) == (
+        "the longest step, 1e-290 s, makes 3 s at least 3e+290 steps, more than 1e+09 (a "
+        "larger max step or a shorter run)")
     assert out.read_text() == "kept\n"
+    # A delay far shorter than the run caps nothing: the step extrapolates
+    # the past, in exact mode as with Padé filters, and a zero delay is exact
     exe = build(model(DELAYED))
-    assert refused(run([exe, "--set", "T=1e-300"], timeout=20)) == (
-        "delay(x, T) (m.nm:5): exact delays cap the solver's step at the shortest delay, "
-        "1e-300 s, so 1 s take at least 1e+300 steps, more than 1e+09 (a longer delay, a "
-        "shorter run, or --delays pade:N)")
-    # Padé filters take no such cap, and a zero delay is exact and free
-    for flags in (["--set", "T=1e-300", "--delays", "pade:2"], ["--set", "T=0"]):
+    for flags in (["--set", "T=1e-300"], ["--set", "T=1e-300", "--delays", "pade:2"],
+                  ["--set", "T=0"]):
         p = run([exe, *flags], timeout=20)
         assert p.code == 0, p.stderr
         assert float(p.stdout.splitlines()[-1].split(",")[1]) == pytest.approx(np.exp(-2), rel=1e-4)

@@ -120,7 +120,7 @@ static void zero_delay_is_the_current_value(void **state)
     nm_eval ev = {.p = sim->p, .experiment = -1, .delays = L};
     nm__delays_start(L, &ev, &x0, NULL);
     assert_near(nm_delayed(&ev, 0, 3.0, &now), 42.0, 0.0);
-    assert_true(isinf(nm__delays_max_step(L))); /* no positive delay, no cap */
+    assert_true(isinf(nm__delays_shortest(L))); /* no positive delay */
     nm__delays_free(L);
     nm_sim_destroy(sim);
 }

@@ -323,7 +323,7 @@ double nm_delay_time(const nm_eval *ev, int i);
 
 /** How delays are integrated. */
 typedef enum nm_delay_mode {
-    NM_DELAY_EXACT = 0,      /* stored history, solver steps capped at the shortest delay */
+    NM_DELAY_EXACT = 0,      /* stored history, extrapolated within a step (solver.c) */
     NM_DELAY_PADE = 1        /* each delay an N-state all-pass Padé filter */
 } nm_delay_mode;
 
@@ -440,6 +440,10 @@ nm_status nm_sim_set_tolerances(nm_sim *sim, double rtol, double atol);
 nm_status nm_sim_set_delays(nm_sim *sim, nm_delay_mode mode, int pade_order);
 /** The solver's linear algebra for the runs that follow (nm_linsol). */
 void nm_sim_set_linsol(nm_sim *sim, nm_linsol linsol);
+/** The solver's longest step for the runs that follow, s (> 0; INFINITY, the
+ * default: none). Exact delays need none: a step past the shortest one
+ * extrapolates the past within the tolerances. */
+nm_status nm_sim_set_max_step(nm_sim *sim, double max_step);
 /** How the solver gets the Jacobian for the runs that follow (nm_jacobian). */
 void nm_sim_set_jacobian(nm_sim *sim, nm_jacobian jacobian);
 /** J (n_state x n_state, row-major) = d(x')/dx at t = 0 and state x (NULL:
