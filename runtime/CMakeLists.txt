@@ -43,6 +43,7 @@ add_library(nmrt STATIC
   src/stimuli.c
   src/sim.c
   src/solver.c
+  src/stepper.c
   src/delay.c
   src/analysis.c
   src/optimise.c
@@ -67,6 +68,7 @@ add_dependencies(nmrt nm_lcmtypes)
 find_path(NM_LAPACKE_INCLUDE lapacke.h REQUIRED)
 target_link_libraries(nmrt PUBLIC
   SUNDIALS::cvode_shared
+  SUNDIALS::arkode_shared
   SUNDIALS::kinsol_shared
   ${CMAKE_DL_LIBS}
   Threads::Threads
@@ -94,7 +96,7 @@ set(_nmrt_sanitize "")
 if(NM_SANITIZE)
   set(_nmrt_sanitize "-fsanitize=address,undefined ")
 endif()
-set(_nmrt_libs "-lsundials_cvode -lsundials_kinsol -lsundials_nvecserial -lsundials_sunlinsoldense -lsundials_sunmatrixdense -lsundials_sunlinsolklu -lsundials_sunmatrixsparse -lklu -lnlopt ${_nmrt_lcm} -pthread -ldl -lm")
+set(_nmrt_libs "-lsundials_cvode -lsundials_arkode -lsundials_kinsol -lsundials_nvecserial -lsundials_sunlinsoldense -lsundials_sunmatrixdense -lsundials_sunlinsolklu -lsundials_sunmatrixsparse -lklu -lnlopt ${_nmrt_lcm} -pthread -ldl -lm")
 file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/nmrt-link.txt CONTENT
   "${_nmrt_sanitize}-I${CMAKE_CURRENT_SOURCE_DIR}/include $<TARGET_FILE:nmrt> ${_nmrt_libs}\n")
 

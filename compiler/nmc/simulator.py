@@ -27,7 +27,8 @@ class _Stats(ctypes.Structure):
     _fields_ = [(name, ctypes.c_long) for name in (
         "steps", "rhs", "jac", "jac_rhs", "err_fails", "conv_fails", "setups", "restarts")] + \
         [("t_linear", ctypes.c_double), ("t_run", ctypes.c_double), ("sparse", ctypes.c_int),
-         ("colours", ctypes.c_int), ("analytic", ctypes.c_int)]
+         ("colours", ctypes.c_int), ("analytic", ctypes.c_int), ("method", ctypes.c_int),
+         ("taken_back", ctypes.c_long)]
 
 
 class SimulationError(RuntimeError):
@@ -82,6 +83,7 @@ class Simulator:
             ("nm_rows_name", S, [P, I]), ("nm_sim_set_linsol", None, [P, I]),
             ("nm_sim_stats", None, [P, ctypes.POINTER(_Stats)]),
             ("nm_sim_set_jacobian", None, [P, I]), ("nm_sim_set_max_step", I, [P, D]),
+            ("nm_sim_set_method", None, [P, I]),
             ("nm_sim_jacobian", I, [P, ctypes.POINTER(D), I, ctypes.POINTER(D)]),
             ("nm_sim_initial", I, [P, ctypes.POINTER(D)]),
         ]:
@@ -125,6 +127,15 @@ class Simulator:
             raise SimulationError(f"linsol: expected auto, dense or klu, got {kind!r}")
         self._lib.nm_sim_set_linsol(self._sim, kinds.index(kind))
 
+    def method(self, kind: str):
+        """The time stepper for the runs that follow: "auto" (the default:
+        ESDIRK when breakpoints come closer than 10 ms on average, else
+        BDF), "bdf" (CVODE) or "dirk" (ARKODE ESDIRK), as --method."""
+        kinds = ("auto", "bdf", "dirk")
+        if kind not in kinds:
+            raise SimulationError(f"method: expected auto, bdf or dirk, got {kind!r}")
+        self._lib.nm_sim_set_method(self._sim, kinds.index(kind))
+
     def max_step(self, h: float = math.inf):
         """The solver's longest step, s, for the runs that follow (as
         --max-step; inf, the default: none)."""
@@ -166,7 +177,10 @@ class Simulator:
         """What the last run's solver did: steps, rhs (right-hand sides),
         jac (Jacobians) and jac_rhs (their right-hand sides), err_fails,
         conv_fails, setups (linear-solver setups), restarts, t_linear and
-        t_run (s of wall time), sparse (KLU) and colours (of its Jacobian)."""
+        t_run (s of wall time), sparse (KLU) and colours (of its Jacobian),
+        analytic (derived Jacobian), method (1 BDF, 2 ESDIRK) and
+        taken_back (steps redone because the past they extrapolated was
+        off)."""
         s = _Stats()
         self._lib.nm_sim_stats(self._sim, ctypes.byref(s))
         return {name: getattr(s, name) for name, _ in _Stats._fields_}

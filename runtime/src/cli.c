@@ -19,7 +19,7 @@ typedef struct nm_cli {
     int list, help, stats;
     const char *experiment, *variant, *out, *record;
     const char *t_end, *sample, *rtol, *atol, *delays, *start, *params, *linsol,
-               *jacobian, *max_step;
+               *jacobian, *max_step, *method;
     int n_set;
     const char **set;          /* argc entries, the --set values in order */
     nm__live_flags live;       /* --lcm, --channel, --lcm-rate, --realtime, --lcm-log */
@@ -36,6 +36,7 @@ static const nm__cli_option options[] = {
     {"--channel", NM__OPT_VALUE},   {"--lcm-rate", NM__OPT_VALUE}, {"--realtime", NM__OPT_OPTIONAL},
     {"--lcm-log", NM__OPT_VALUE},   {"--linsol", NM__OPT_VALUE},   {"--stats", NM__OPT_FLAG},
     {"--jacobian", NM__OPT_VALUE},  {"--max-step", NM__OPT_VALUE},
+    {"--method", NM__OPT_VALUE},
 };
 
 int nm__cli_error(int code, const char *fmt, ...)
@@ -120,6 +121,7 @@ static void store(nm_cli *cli, const char *name, const char *value)
     else if (strcmp(name, "--linsol") == 0) cli->linsol = value;
     else if (strcmp(name, "--jacobian") == 0) cli->jacobian = value;
     else if (strcmp(name, "--max-step") == 0) cli->max_step = value;
+    else if (strcmp(name, "--method") == 0) cli->method = value;
     else if (strcmp(name, "--start") == 0) cli->start = value;
     else if (strcmp(name, "--params") == 0) cli->params = value;
     else if (strcmp(name, "--lcm") == 0) cli->live.lcm = value;
@@ -218,6 +220,10 @@ static void print_help(const nm_model *m)
           "                      delay extrapolates it within the tolerances) or pade:N\n"
           "                      (each delay an N-state Padé filter, N = 1..8)\n"
           "  --max-step DT       the solver's longest step (default: none)\n"
+          "  --method M          the time stepper: bdf (CVODE, orders 1-5), dirk (ARKODE\n"
+          "                      ESDIRK, order 4: restarts cheaply at breakpoints, e.g. a\n"
+          "                      noise held 1 ms) or auto (the default: dirk when the\n"
+          "                      breakpoints come closer than 10 ms on average)\n"
           "  --stats             after the run, what the solver did, on stderr (steps,\n"
           "                      right-hand sides, Jacobians, failures, restarts, time)\n"
           "  --linsol KIND       the solver's linear algebra: dense, klu (sparse, the\n"
@@ -637,6 +643,16 @@ static int configure(nm_sim *sim, const nm_model *m, const nm_cli *cli)
         if ((st = nm_sim_set_tolerances(sim, rtol, atol)))
             return usage_error("%s", nm_sim_error(sim));
     }
+    if (cli->method) {
+        if (strcmp(cli->method, "auto") == 0)
+            nm_sim_set_method(sim, NM_METHOD_AUTO);
+        else if (strcmp(cli->method, "bdf") == 0)
+            nm_sim_set_method(sim, NM_METHOD_BDF);
+        else if (strcmp(cli->method, "dirk") == 0)
+            nm_sim_set_method(sim, NM_METHOD_DIRK);
+        else
+            return usage_error("--method: expected auto, bdf or dirk, got '%s'", cli->method);
+    }
     if (cli->max_step) {
         if ((st = parse_time(m, "--max-step", cli->max_step, &t, err, sizeof err)))
             return usage_error("%s", err);
@@ -739,9 +755,11 @@ static void print_stats(FILE *f, const nm_stats *s)
         nm__format(linsol, sizeof linsol, "dense LU");
     fprintf(f, "stats: %ld steps, %ld right-hand sides + %ld for %ld Jacobians (%s), %ld "
             "error-test failures, %ld convergence failures, %ld linear-solver setups, %ld "
-            "restarts; %s: %.3g s of the run's %.3g s\n", s->steps, s->rhs, s->jac_rhs, s->jac,
+            "restarts; %s: %.3g s of the run's %.3g s (%s; %ld steps taken back for their "
+            "delayed values)\n", s->steps, s->rhs, s->jac_rhs, s->jac,
             s->analytic ? "derived" : "by differences", s->err_fails, s->conv_fails, s->setups,
-            s->restarts, linsol, s->t_linear, s->t_run);
+            s->restarts, linsol, s->t_linear, s->t_run,
+            s->method == NM_METHOD_DIRK ? "ARKODE ESDIRK" : "CVODE BDF", s->taken_back);
 }
 
 int nm_main(int argc, char **argv, const nm_model *model)

@@ -59,6 +59,11 @@ struct nm_delay_line {
      * last stored step that a lookup reached (-HUGE_VAL: none). */
     double t_extrapolated;
     unsigned char *read;        /* n: does some delay read state k? */
+    /* Exact mode: each delay's last value, at s in segment t_seg, valid
+     * while the history is the same (generation): the Newton iterations of
+     * a step evaluate the right-hand side again at one time. */
+    double *last_s, *last_seg, *last_v;
+    unsigned long *last_gen, gen;
     /* Breakpoints: sorted sums of delays; a sum of one delay is a jump of
      * x'' (a restart), of several a jump of a higher derivative (a kink). */
     int n_shift;
@@ -209,8 +214,12 @@ nm_status nm__delays_create(nm_sim *sim, nm_delay_mode mode, int order, double t
     L->scratch = calloc(NM_DELAY_DEPTH * n, sizeof *L->scratch);
     L->pert = calloc(nd, sizeof *L->pert);
     L->read = calloc(n, 1);
+    L->last_s = calloc(nd, sizeof *L->last_s);
+    L->last_seg = calloc(nd, sizeof *L->last_seg);
+    L->last_v = calloc(nd, sizeof *L->last_v);
+    L->last_gen = calloc(nd, sizeof *L->last_gen);
     if (!L->T || !L->hist0 || !L->hist0_state || !L->u || !L->u_stamp || !L->scratch || !L->pert
-        || !L->read)
+        || !L->read || !L->last_s || !L->last_seg || !L->last_v || !L->last_gen)
         return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
     for (int i = 0; i < L->nd; i++) {
         const nm_delay_info *d = &m->delays[i];
@@ -259,6 +268,10 @@ void nm__delays_free(nm_delay_line *L)
     free(L->scratch);
     free(L->pert);
     free(L->read);
+    free(L->last_s);
+    free(L->last_seg);
+    free(L->last_v);
+    free(L->last_gen);
     free(L->u_stamp);
     free(L->u);
     free(L->hist0_state);
@@ -332,6 +345,7 @@ double *nm__delays_new_step(nm_delay_line *L, double t, int q, double t_oldest_n
     }
     if (L->count == L->cap && grow(L) < 0)
         return NULL;
+    L->gen++;
     int slot = (L->head + L->count) % L->cap;
     L->t_step[slot] = t;
     L->q_step[slot] = q < NM_DELAY_NCOEF - 1 ? q : NM_DELAY_NCOEF - 1;
@@ -375,6 +389,17 @@ static void interpolate(nm_delay_line *L, int i, double s, double *xs)
     }
 }
 
+double nm__delays_drop_last(nm_delay_line *L, double *x)
+{
+    L->count--;
+    L->gen++;
+    L->t_extrapolated = -HUGE_VAL;
+    int last = (L->head + L->count - 1) % L->cap;
+    for (int k = 0; k < L->n; k++)
+        x[k] = step_value(L, last, k, L->t_step[last]);
+    return L->t_step[last];
+}
+
 double nm__delays_extrapolation_error(nm_delay_line *L, const double *w, double *reach, int *order)
 {
     double t_x = L != NULL && L->mode == NM_DELAY_EXACT ? L->t_extrapolated : -HUGE_VAL;
@@ -409,6 +434,7 @@ void nm__delays_start(nm_delay_line *L, const nm_eval *ev, const double *x0, dou
     L->count = 0;
     L->head = 0;
     L->t_extrapolated = -HUGE_VAL;
+    L->gen++;
     if (L->mode == NM_DELAY_EXACT) {
         /* A zero-order "step" at t = 0 holds x0, so a lookup at 0 is exact. */
         double *c = nm__delays_new_step(L, 0.0, 0, 0.0);
@@ -494,6 +520,8 @@ double nm_delayed(const nm_eval *ev, int i, double t, const double *x)
             return L->model->delay_history(ev, i, s);
         return history_at_zero(L, ev, i, x);
     }
+    if (L->last_gen[i] == L->gen && L->last_s[i] == s && L->last_seg[i] == ev->t_seg)
+        return L->last_v[i];
     if (L->depth >= NM_DELAY_DEPTH) {
         nm__format(L->error, sizeof L->error, "%s (%s): delays nested more than %d deep; does "
                    "the quantity depend on its own delay without a state in between?",
@@ -509,6 +537,10 @@ double nm_delayed(const nm_eval *ev, int i, double t, const double *x)
     L->depth++;
     double v = L->model->delay_source(&past, i, s, xs);
     L->depth--;
+    L->last_gen[i] = L->gen;
+    L->last_s[i] = s;
+    L->last_seg[i] = ev->t_seg;
+    L->last_v[i] = v;
     return v;
 }
 
@@ -588,6 +620,12 @@ double nm__delays_next_break(const nm_delay_line *L, const nm_model *m, const nm
             break; /* sorted */
         }
     return best;
+}
+
+void nm__delays_changed(nm_delay_line *L)
+{
+    if (L != NULL)
+        L->gen++;
 }
 
 void nm__delays_without_history(nm_delay_line *L)

@@ -9,6 +9,9 @@
 #include <stdarg.h>
 #include <stdint.h>
 
+#include <sundials/sundials_linearsolver.h>
+#include <sundials/sundials_matrix.h>
+#include <sundials/sundials_nvector.h>
 #include <sundials/sundials_types.h>
 
 #include "nm/nm.h"
@@ -32,6 +35,7 @@ struct nm_sim {
     nm_delay_mode delay_mode;
     nm_linsol linsol;           /* the solver's linear algebra: auto, dense or klu */
     nm_jacobian jacobian;       /* the compiler's derivatives where they hold, or differences */
+    nm_method method;           /* auto, BDF or ESDIRK */
     nm_stats stats;             /* of the last run (solver.c) */
     int pade_order;             /* 1..8 in Padé mode */
     int start_equilibrium;      /* --start equilibrium: runs start at rest */
@@ -237,6 +241,45 @@ typedef struct nm_stim_check {
     nm_noise_slot noise[NM_NOISE_CACHE];
 } nm_stim_check;
 
+/* ---------------------------------------------------------- stepper.c */
+
+/* The run's time stepper (CVODE BDF or ARKODE ESDIRK); each call returns
+ * the SUNDIALS function's flag, which nm__stepper_call(s, OP) names
+ * ("CVode" OP or "ARKStep" OP; "Evolve": CVode or ARKStepEvolve). */
+typedef struct nm_stepper nm_stepper;
+/* CVODE's and ARKODE's callback types, which are the same. */
+typedef int (*nm_rhs_fn)(sunrealtype t, N_Vector y, N_Vector ydot, void *data);
+typedef int (*nm_jac_fn)(sunrealtype t, N_Vector y, N_Vector fy, SUNMatrix J, void *data,
+                         N_Vector tmp1, N_Vector tmp2, N_Vector tmp3);
+typedef void (*nm_err_fn)(int code, const char *module, const char *function, char *msg,
+                          void *data);
+nm_stepper *nm__stepper_create(nm_method method, SUNContext ctx, nm_rhs_fn f, double t0, N_Vector y);
+void nm__stepper_free(nm_stepper **s);
+const char *nm__stepper_call(const nm_stepper *s, const char *op);
+/* ARK_* flag names (NULL: not one of them). */
+const char *nm__ark_flag_name(int flag);
+/* Error handler, user data, tolerances (abstol per state), linear solver,
+ * and the limits on steps per output and error-test failures per step. */
+int nm__stepper_setup(nm_stepper *s, void *user_data, double rtol, N_Vector abstol,
+                      SUNLinearSolver LS, SUNMatrix A, long max_steps, int max_err_fails,
+                      nm_err_fn on_error);
+int nm__stepper_jac_fn(nm_stepper *s, nm_jac_fn jac);
+int nm__stepper_max_step(nm_stepper *s, double h);
+int nm__stepper_stop_time(nm_stepper *s, double t);
+/* To tout (one_step: one step towards it). */
+int nm__stepper_evolve(nm_stepper *s, double tout, N_Vector y, double *tret, int one_step);
+int nm__stepper_dky(nm_stepper *s, double t, int k, N_Vector dky);
+int nm__stepper_time(nm_stepper *s, double *t);
+int nm__stepper_step_size(nm_stepper *s, double *h);
+/* The degree of the last step's interpolating polynomial (BDF: its order). */
+int nm__stepper_order(nm_stepper *s, int *q);
+int nm__stepper_err_weights(nm_stepper *s, N_Vector w);
+int nm__stepper_local_errors(nm_stepper *s, N_Vector e);
+/* Start again at (t, y) after a breakpoint. */
+int nm__stepper_restart(nm_stepper *s, double t, N_Vector y);
+/* Steps, right-hand sides, Jacobians, failures and setups since creation. */
+void nm__stepper_counts(nm_stepper *s, nm_stats *st);
+
 /* ------------------------------------------------------------ delay.c */
 
 typedef struct nm_delay_line nm_delay_line;
@@ -267,6 +310,12 @@ double *nm__delays_new_step(nm_delay_line *L, double t, int q, double t_oldest_n
  * lookup extrapolated. */
 double nm__delays_extrapolation_error(nm_delay_line *L, const double *w, double *reach,
                                       int *order);
+/* Forget the last stored step (of at least two); x = the state where the
+ * one before ended, which is returned. */
+double nm__delays_drop_last(nm_delay_line *L, double *x);
+/* The params or inputs changed (a live edit): forget the delayed values
+ * kept since the last step. */
+void nm__delays_changed(nm_delay_line *L);
 /* Ignore declared histories: before t = T every delay reads its quantity's
  * value at t = 0 (a run started at an equilibrium). */
 void nm__delays_without_history(nm_delay_line *L);

@@ -127,6 +127,7 @@ nm_sim *nm__sim_clone(const nm_sim *src)
     sim->delay_mode = src->delay_mode;
     sim->linsol = src->linsol;
     sim->jacobian = src->jacobian;
+    sim->method = src->method;
     sim->pade_order = src->pade_order;
     sim->start_equilibrium = src->start_equilibrium;
     sim->record_user = src->record_user;
@@ -443,6 +444,12 @@ nm_status nm_sim_set_max_step(nm_sim *sim, double max_step)
                         max_step);
     sim->max_step = max_step;
     return NM_OK;
+}
+
+void nm_sim_set_method(nm_sim *sim, nm_method method)
+{
+    if (sim != NULL && method >= NM_METHOD_AUTO && method <= NM_METHOD_DIRK)
+        sim->method = method;
 }
 
 void nm_sim_set_jacobian(nm_sim *sim, nm_jacobian jacobian)

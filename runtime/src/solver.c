@@ -23,6 +23,10 @@
 #define NM_MAX_STEPS 50000L
 /* Error-test failures allowed in one step (CVODE: 7), each cutting h by up to 10. */
 #define NM_MAX_ERR_FAILS 20
+/* --method auto (choose_method). */
+#define NM_AUTO_WINDOW 0.5
+#define NM_AUTO_SPACING 0.01
+#define NM_AUTO_MIN 20
 /* The extrapolated past's error allowed, in CVODE's weighted norm. */
 #define NM_EXTRAPOLATION_TOL 0.5
 
@@ -44,6 +48,8 @@ typedef struct nm_run {
     double t_step_prev;        /* end of the step before the last (oldest lookup time) */
     double t_min_delay;        /* the shortest positive delay (exact mode), else HUGE_VAL */
     double reach;              /* how far a step may extrapolate the past (control_reach) */
+    double t_stop;             /* the stepper's stop time */
+    nm_method method;          /* the stepper chosen for this run (choose_method) */
     /* SUNDIALS objects, created in this order and freed in reverse. */
     SUNContext ctx;
     N_Vector y, ele, ewt, dky;
@@ -52,8 +58,8 @@ typedef struct nm_run {
     nm_sparse *sparse;         /* the Jacobian's pattern with KLU; NULL: dense */
     double *jac_values;        /* the model's derived Jacobian entries; NULL: differences */
     long *jac_slot;            /* with KLU, where each entry is in the pattern's values */
-    void *cvode;
-    nm_stats stats;            /* summed over the restarts so far (count_work) */
+    nm_stepper *stepper;       /* CVODE BDF or ARKODE ESDIRK (stepper.c) */
+    nm_stats stats;            /* the stepper's counters are filled in at the end (count_work) */
     double t_start;            /* wall clock at the run's start */
     char cvode_msg[512];       /* CVODE's last error message, from its handler */
     /* Recording. */
@@ -121,7 +127,9 @@ static nm_status sun_check(nm_run *r, int retval, const char *function)
     if (retval == NM_SUN_NULL)
         return nm__fail(r->sim, NM_ERR_MEMORY, "%s failed: out of memory", function);
     int cv_codes = strncmp(function, "CVode", 5) == 0 && strcmp(function, "CVodeSetLinearSolver") != 0;
-    const char *flag = cv_codes ? cv_flag_name(retval) : NULL;
+    int ark_codes = strncmp(function, "ARKStep", 7) == 0
+                    && strcmp(function, "ARKStepSetLinearSolver") != 0;
+    const char *flag = cv_codes ? cv_flag_name(retval) : ark_codes ? nm__ark_flag_name(retval) : NULL;
     char reason[700];
     if (flag != NULL)
         nm__format(reason, sizeof reason, "%s", flag);
@@ -131,7 +139,7 @@ static nm_status sun_check(nm_run *r, int retval, const char *function)
         size_t used = strlen(reason);
         nm__format(reason + used, sizeof reason - used, ": %s", r->cvode_msg);
     }
-    if (strcmp(function, "CVode") == 0) {
+    if (strcmp(function, "CVode") == 0 || strcmp(function, "ARKStepEvolve") == 0) {
         solver_failure(r, reason);
         return retval == CV_MEM_FAIL ? NM_ERR_MEMORY : NM_ERR_SOLVER;
     }
@@ -207,12 +215,12 @@ static double truncate6(double t)
 static void solver_failure(nm_run *r, const char *reason)
 {
     double t = r->t_fail_hint;
-    if (r->cvode != NULL)
-        CVodeGetCurrentTime(r->cvode, &t);
+    if (r->stepper != NULL)
+        nm__stepper_time(r->stepper, &t);
     nm__fail(r->sim, NM_ERR_SOLVER, "solver failed at t = %.6g s: %s", truncate6(t), reason);
 
     int n = r->model->n_state;
-    if (r->cvode == NULL || n <= 0 || CVodeGetErrWeights(r->cvode, r->ewt) != CV_SUCCESS)
+    if (r->stepper == NULL || n <= 0 || nm__stepper_err_weights(r->stepper, r->ewt) != 0)
         return;
     double *c = malloc((size_t)n * sizeof *c);
     if (c == NULL)
@@ -221,12 +229,12 @@ static void solver_failure(nm_run *r, const char *reason)
     const char *label = "states dominating the local error";
     double cmax = 0.0, total = 0.0;
     int n_inf = 0;
-    if (CVodeGetEstLocalErrors(r->cvode, r->ele) == CV_SUCCESS) {
+    if (nm__stepper_local_errors(r->stepper, r->ele) == 0) {
         for (int i = 0; i < n; i++)
             c[i] = fabs(v[i] * w[i]);
         total = rank_terms(c, n, &cmax, &n_inf);
     }
-    if (total == 0.0 && CVodeGetDky(r->cvode, t, 1, r->ele) == CV_SUCCESS) {
+    if (total == 0.0 && nm__stepper_dky(r->stepper, t, 1, r->ele) == 0) {
         label = "no local error estimate; states changing fastest";
         for (int i = 0; i < n; i++)
             c[i] = fabs(v[i] * w[i]);
@@ -271,8 +279,8 @@ static nm_status stopped(nm_run *r)
         return NM_OK;
     int sig = (int)*r->sim->stop;
     double t = r->t_row;
-    if (r->cvode != NULL)
-        CVodeGetCurrentTime(r->cvode, &t);
+    if (r->stepper != NULL)
+        nm__stepper_time(r->stepper, &t);
     char last[64] = "";
     if (r->rows > 0)
         nm__format(last, sizeof last, ", the last at t = %.6g s", r->t_row);
@@ -313,7 +321,7 @@ static int sparse_jacobian(sunrealtype t, N_Vector y, N_Vector fy, SUNMatrix J, 
     (void)tmp3;
     nm_run *r = data;
     double h = 0.0;
-    if (CVodeGetCurrentStep(r->cvode, &h) != CV_SUCCESS || CVodeGetErrWeights(r->cvode, tmp1) != CV_SUCCESS)
+    if (nm__stepper_step_size(r->stepper, &h) != 0 || nm__stepper_err_weights(r->stepper, tmp1) != 0)
         return -1;
     r->stats.jac_rhs += nm__sparse_n_color(r->sparse);
     /* CVODE zeroes J before each call, its pattern with it (SUNMatZero_Sparse) */
@@ -384,7 +392,8 @@ static nm_status use_analytic_jacobian(nm_run *r)
                             "outside the Jacobian's pattern (or out of memory)");
     }
     r->stats.analytic = 1;
-    return sun_check(r, CVodeSetJacFn(r->cvode, analytic_jacobian), "CVodeSetJacFn");
+    return sun_check(r, nm__stepper_jac_fn(r->stepper, analytic_jacobian),
+                     nm__stepper_call(r->stepper, "SetJacFn"));
 }
 
 /* A linear solver that times the one it wraps, for nm_stats.t_linear. */
@@ -470,26 +479,15 @@ static SUNLinearSolver timed(SUNLinearSolver inner, double *seconds, SUNContext 
     return S;
 }
 
-/* Add CVODE's counters to the run's (they start again at each restart). */
+/* The stepper's counters (over every restart) into the run's stats; the
+ * coloured Jacobians' right-hand sides are counted as they happen. */
 static void count_work(nm_run *r)
 {
-    if (r->cvode == NULL)
+    if (r->stepper == NULL)
         return;
-    long v;
-    if (CVodeGetNumSteps(r->cvode, &v) == CV_SUCCESS)
-        r->stats.steps += v;
-    if (CVodeGetNumRhsEvals(r->cvode, &v) == CV_SUCCESS)
-        r->stats.rhs += v;
-    if (CVodeGetNumJacEvals(r->cvode, &v) == CV_SUCCESS)
-        r->stats.jac += v;
-    if (CVodeGetNumLinRhsEvals(r->cvode, &v) == CV_SUCCESS)
-        r->stats.jac_rhs += v;
-    if (CVodeGetNumErrTestFails(r->cvode, &v) == CV_SUCCESS)
-        r->stats.err_fails += v;
-    if (CVodeGetNumNonlinSolvConvFails(r->cvode, &v) == CV_SUCCESS)
-        r->stats.conv_fails += v;
-    if (CVodeGetNumLinSolvSetups(r->cvode, &v) == CV_SUCCESS)
-        r->stats.setups += v;
+    long jac_rhs = r->stats.jac_rhs;
+    nm__stepper_counts(r->stepper, &r->stats);
+    r->stats.jac_rhs += jac_rhs;
 }
 
 /* Sparse (KLU) or dense linear algebra for a system of n, as --linsol asks:
@@ -527,11 +525,20 @@ static nm_status linear_solver(nm_run *r, sunindextype n)
     return sun_check(r, r->LS ? 0 : NM_SUN_NULL, "SUNLinSol_Dense");
 }
 
+/* The stepper stops at t (a breakpoint, the run's end, a live sample). */
+static nm_status set_stop_time(nm_run *r, double t)
+{
+    r->t_stop = t;
+    return sun_check(r, nm__stepper_stop_time(r->stepper, t), nm__stepper_call(r->stepper, "SetStopTime"));
+}
+
 /* The user's longest step, or the one the delays' extrapolation allows. */
 static nm_status set_max_step(nm_run *r)
 {
     double h = fmin(r->sim->max_step, r->t_min_delay + r->reach);
-    return isfinite(h) ? sun_check(r, CVodeSetMaxStep(r->cvode, h), "CVodeSetMaxStep") : NM_OK;
+    return isfinite(h) ? sun_check(r, nm__stepper_max_step(r->stepper, h),
+                                   nm__stepper_call(r->stepper, "SetMaxStep"))
+                       : NM_OK;
 }
 
 static nm_status solver_create(nm_run *r, double rtol, double atol)
@@ -556,13 +563,6 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
         return st;
     if ((st = linear_solver(r, n)))
         return st;
-    r->cvode = CVodeCreate(CV_BDF, r->ctx);
-    if ((st = sun_check(r, r->cvode ? 0 : NM_SUN_NULL, "CVodeCreate")))
-        return st;
-    st = sun_check(r, CVodeSetErrHandlerFn(r->cvode, on_cvode_error, r), "CVodeSetErrHandlerFn");
-    if (st)
-        return st;
-
     double *x0 = N_VGetArrayPointer(r->y);
     if (r->start_state != NULL)
         memcpy(x0, r->start_state, (size_t)m->n_state * sizeof *x0);
@@ -576,9 +576,11 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
                             m->signals[i].where ? ")" : "", x0[i]);
     nm__delays_start(r->delays, &r->ev, x0, x0 + m->n_state);
 
-    if ((st = sun_check(r, CVodeInit(r->cvode, rhs_wrapper, 0.0, r->y), "CVodeInit")))
-        return st;
-    if ((st = sun_check(r, CVodeSetUserData(r->cvode, r), "CVodeSetUserData")))
+    nm_method method = r->method;
+    r->stats.method = method;
+    r->stepper = nm__stepper_create(method, r->ctx, rhs_wrapper, 0.0, r->y);
+    if ((st = sun_check(r, r->stepper ? 0 : NM_SUN_NULL,
+                        method == NM_METHOD_DIRK ? "ARKStepCreate" : "CVodeCreate")))
         return st;
     /* Absolute tolerances per state, scaled by each one's typical magnitude. */
     double *abs_tol = N_VGetArrayPointer(r->ewt);
@@ -590,26 +592,22 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
             scale = nm__delays_state_scale(r->delays, i - m->n_state);
         abs_tol[i] = atol * (scale > 0.0 && isfinite(scale) ? scale : 1.0);
     }
-    if ((st = sun_check(r, CVodeSVtolerances(r->cvode, rtol, r->ewt), "CVodeSVtolerances")))
-        return st;
-    if ((st = sun_check(r, CVodeSetLinearSolver(r->cvode, r->LS, r->A), "CVodeSetLinearSolver")))
+    /* A step that lands on a jump of a derivative (a threshold: if E >= 1
+     * then 8 else 0) must shrink until the jump's error fits atol: ~1e-10 s
+     * from the 5 ms a delay caps it at, more than CVODE's 7 error-test
+     * failures (a factor 10 each) allow. */
+    if ((st = sun_check(r, nm__stepper_setup(r->stepper, r, rtol, r->ewt, r->LS, r->A,
+                                             NM_MAX_STEPS, NM_MAX_ERR_FAILS, on_cvode_error),
+                        method == NM_METHOD_DIRK ? "ARKODE set-up" : "CVODE set-up")))
         return st;
     if (analytic_wanted(r)) {
         if ((st = use_analytic_jacobian(r)))
             return st;
     } else if (r->sparse != NULL &&
-               (st = sun_check(r, CVodeSetJacFn(r->cvode, sparse_jacobian), "CVodeSetJacFn"))) {
+               (st = sun_check(r, nm__stepper_jac_fn(r->stepper, sparse_jacobian),
+                               nm__stepper_call(r->stepper, "SetJacFn")))) {
         return st;
     }
-    if ((st = sun_check(r, CVodeSetMaxNumSteps(r->cvode, NM_MAX_STEPS), "CVodeSetMaxNumSteps")))
-        return st;
-    /* A step that lands on a jump of a derivative (a threshold: if E >= 1
-     * then 8 else 0) must shrink until the jump's error fits atol: ~1e-10 s
-     * from the 5 ms a delay caps it at, more than CVODE's 7 error-test
-     * failures (a factor 10 each) allow. */
-    if ((st = sun_check(r, CVodeSetMaxErrTestFails(r->cvode, NM_MAX_ERR_FAILS),
-                        "CVodeSetMaxErrTestFails")))
-        return st;
     /* Exact delays: CVODE's step grows at most 10x a step, so the first
      * step past the shortest delay reaches little beyond it unchecked;
      * control_reach takes it from there. */
@@ -626,12 +624,14 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
  * difference (~ reach^(q+1)) at NM_EXTRAPOLATION_TOL of CVODE's tolerance,
  * growing at most 2x a step, so the past is as accurate as stored history.
  */
-static nm_status control_reach(nm_run *r)
+static nm_status control_reach(nm_run *r, int *redo)
 {
+    *redo = 0;
     double reach = 0.0;
     int q = 0;
     nm_status st;
-    if ((st = sun_check(r, CVodeGetErrWeights(r->cvode, r->ele), "CVodeGetErrWeights")))
+    if ((st = sun_check(r, nm__stepper_err_weights(r->stepper, r->ele),
+                        nm__stepper_call(r->stepper, "GetErrWeights"))))
         return st;
     double e = nm__delays_extrapolation_error(r->delays, N_VGetArrayPointer(r->ele), &reach, &q);
     if (e < 0.0)
@@ -640,7 +640,25 @@ static nm_status control_reach(nm_run *r)
     fac = fmin(2.0, fmax(0.2, fac));
     if (e > NM_EXTRAPOLATION_TOL || reach * fac > r->reach)
         r->reach = reach * fac;
+    /* Past twice the target the step is taken back: at once for ESDIRK,
+     * which restarts at full order, but only far past it for BDF, which
+     * restarts at order 1 (measured: BDF's error is the same either way). */
+    *redo = e > (r->method == NM_METHOD_DIRK ? 2.0 : 10.0) * NM_EXTRAPOLATION_TOL;
     return set_max_step(r);
+}
+
+/* The last step read a past too far off (control_reach): forget it and
+ * start again where the step before ended, with the shorter reach. */
+static nm_status take_back(nm_run *r, double *tret)
+{
+    nm_status st;
+    *tret = nm__delays_drop_last(r->delays, N_VGetArrayPointer(r->y));
+    r->t_step_prev = *tret;
+    r->stats.taken_back++;
+    if ((st = sun_check(r, nm__stepper_restart(r->stepper, *tret, r->y),
+                        nm__stepper_call(r->stepper, "ReInit"))))
+        return st;
+    return set_stop_time(r, r->t_stop);
 }
 
 static void run_free(nm_run *r)
@@ -648,8 +666,7 @@ static void run_free(nm_run *r)
     count_work(r);
     r->stats.t_run = nm__seconds() - r->t_start;
     r->sim->stats = r->stats;
-    if (r->cvode != NULL)
-        CVodeFree(&r->cvode);
+    nm__stepper_free(&r->stepper);
     if (r->LS != NULL)
         SUNLinSolFree(r->LS);
     if (r->A != NULL)
@@ -725,7 +742,8 @@ static nm_status record_step(nm_run *r, double t)
 {
     int q = 0;
     nm_status st;
-    if ((st = sun_check(r, CVodeGetLastOrder(r->cvode, &q), "CVodeGetLastOrder")))
+    if ((st = sun_check(r, nm__stepper_order(r->stepper, &q),
+                        nm__stepper_call(r->stepper, "GetLastOrder"))))
         return st;
     double *c = nm__delays_new_step(r->delays, t, q, r->t_step_prev);
     if (c == NULL)
@@ -736,7 +754,8 @@ static nm_status record_step(nm_run *r, double t)
     for (int k = 0; k <= q && k <= 5; k++) {
         if (k > 0)
             fact *= k;
-        if ((st = sun_check(r, CVodeGetDky(r->cvode, t, k, r->dky), "CVodeGetDky")))
+        if ((st = sun_check(r, nm__stepper_dky(r->stepper, t, k, r->dky),
+                            nm__stepper_call(r->stepper, "GetDky"))))
             return st;
         for (int i = 0; i < n; i++)
             c[(size_t)k * (size_t)n + (size_t)i] = d[i] / fact;
@@ -767,23 +786,29 @@ static nm_status advance(nm_run *r, double tout)
     double tret;
     r->t_fail_hint = tout;
     if (!r->record_steps)
-        return solver_status(r, sun_check(r, CVode(r->cvode, tout, r->y, &tret, CV_NORMAL), "CVode"));
+        return solver_status(r, sun_check(r, nm__stepper_evolve(r->stepper, tout, r->y, &tret, 0),
+                                          nm__stepper_call(r->stepper, "Evolve")));
     nm_status st;
-    if ((st = sun_check(r, CVodeGetCurrentTime(r->cvode, &tret), "CVodeGetCurrentTime")))
+    if ((st = sun_check(r, nm__stepper_time(r->stepper, &tret),
+                        nm__stepper_call(r->stepper, "GetCurrentTime"))))
         return st;
     for (long steps = 0; tret < tout; steps++) { /* a signal: the right-hand side fails the step */
         if (steps == NM_MAX_STEPS) { /* CV_NORMAL's limit, one step at a time */
             nm__format(r->cvode_msg, sizeof r->cvode_msg, "At t = %g, mxstep steps taken "
                        "before reaching tout.", tret);
-            return sun_check(r, CV_TOO_MUCH_WORK, "CVode");
+            return sun_check(r, CV_TOO_MUCH_WORK, nm__stepper_call(r->stepper, "Evolve"));
         }
-        if ((st = solver_status(r, sun_check(r, CVode(r->cvode, tout, r->y, &tret, CV_ONE_STEP),
-                                             "CVode"))))
+        if ((st = solver_status(r, sun_check(r, nm__stepper_evolve(r->stepper, tout, r->y, &tret, 1),
+                                             nm__stepper_call(r->stepper, "Evolve")))))
             return st;
-        if ((st = record_step(r, tret)) || (st = control_reach(r)))
+        int redo = 0;
+        if ((st = record_step(r, tret)) || (st = control_reach(r, &redo)))
+            return st;
+        if (redo && (st = take_back(r, &tret)))
             return st;
     }
-    return sun_check(r, CVodeGetDky(r->cvode, tout, 0, r->y), "CVodeGetDky");
+    return sun_check(r, nm__stepper_dky(r->stepper, tout, 0, r->y),
+                     nm__stepper_call(r->stepper, "GetDky"));
 }
 
 static nm_status emit_row(nm_run *r, const nm_sink *sink, double t_row, double t_eval)
@@ -849,7 +874,31 @@ static nm_status live_apply(nm_run *r, double t)
         return nm__fail(r->sim, st, "live inputs at t = %g s failed (%s)", t, nm_status_str(st));
     if (edit.changed && m->param_defaults != NULL)
         m->param_defaults(r->live_p, r->live_given);
+    nm__delays_changed(r->delays);
     return NM_OK;
+}
+
+/*
+ * The stepper for a run of t_end: as asked, or (auto) ESDIRK when the
+ * restarts in its first NM_AUTO_WINDOW come NM_AUTO_SPACING apart or
+ * closer on average (noise holds: BDF spends ~20 steps climbing back from
+ * order 1 after each, ESDIRK ~3; on smooth runs BDF takes fewer
+ * right-hand sides), and at least NM_AUTO_MIN of them.
+ */
+static nm_method choose_method(nm_run *r, double t_end)
+{
+    if (r->sim->method != NM_METHOD_AUTO)
+        return r->sim->method;
+    double span = fmin(t_end, NM_AUTO_WINDOW), t = 0.0;
+    int n = 0, kink = 0;
+    while (n < NM_AUTO_MIN * 100) {
+        double b = nm__delays_next_break(r->delays, r->model, &r->ev, t, &kink);
+        if (!(b > t) || b > span)
+            break;
+        n += !kink;
+        t = b;
+    }
+    return n >= NM_AUTO_MIN && n * NM_AUTO_SPACING >= span ? NM_METHOD_DIRK : NM_METHOD_BDF;
 }
 
 /*
@@ -870,12 +919,13 @@ static nm_status integrate(nm_run *r, const nm_sink *sink, double t_end, double 
     int kink = 0;  /* b is only a kink (a delayed derivative jump): stop, don't restart */
     nm_status st;
 
+    r->method = choose_method(r, t_end);
     if (has_solver && (st = solver_create(r, r->sim->rtol, r->sim->atol)))
         return st;
     if ((st = next_break(r, 0.0, &b, &kink)))
         return st;
     if (has_solver
-        && (st = sun_check(r, CVodeSetStopTime(r->cvode, fmin(b, t_end)), "CVodeSetStopTime")))
+        && (st = set_stop_time(r, fmin(b, t_end))))
         return st;
 
     for (long k = 0;; k++) {
@@ -898,17 +948,16 @@ static nm_status integrate(nm_run *r, const nm_sink *sink, double t_end, double 
             if (live_now && (st = live_apply(r, b)))
                 return st;
             if (has_solver && (!kink || live_now)) {
-                count_work(r);
                 r->stats.restarts++;
-                if ((st = sun_check(r, CVodeReInit(r->cvode, b, r->y), "CVodeReInit")))
+                if ((st = sun_check(r, nm__stepper_restart(r->stepper, b, r->y),
+                                    nm__stepper_call(r->stepper, "ReInit"))))
                     return st;
             }
             fresh = 1;
             if ((st = next_break(r, b, &b, &kink)))
                 return st;
             if (has_solver
-                && (st = sun_check(r, CVodeSetStopTime(r->cvode, fmin(b, t_end)),
-                                   "CVodeSetStopTime")))
+                && (st = set_stop_time(r, fmin(b, t_end))))
                 return st;
         }
 
@@ -932,8 +981,8 @@ static nm_status integrate(nm_run *r, const nm_sink *sink, double t_end, double 
          * stop at the first sample CVODE has not passed. */
         if (r->live != NULL && !r->live_waiting && r->live->poll(r->live->ctx, ts)) {
             double tn = ts;
-            if (has_solver && (st = sun_check(r, CVodeGetCurrentTime(r->cvode, &tn),
-                                              "CVodeGetCurrentTime")))
+            if (has_solver && (st = sun_check(r, nm__stepper_time(r->stepper, &tn),
+                                              nm__stepper_call(r->stepper, "GetCurrentTime"))))
                 return st;
             double k_stop = (double)(k + 1);
             if (r->record_steps && k_stop * sample < tn)
@@ -944,7 +993,7 @@ static nm_status integrate(nm_run *r, const nm_sink *sink, double t_end, double 
                 b = t_stop;
                 kink = 0;
                 if (has_solver && b > tn
-                    && (st = sun_check(r, CVodeSetStopTime(r->cvode, b), "CVodeSetStopTime")))
+                    && (st = set_stop_time(r, b)))
                     return st;
             }
         }

@@ -195,7 +195,8 @@ def test_stats_say_what_the_solver_did(exes):
         m = re.fullmatch(r"stats: (\d+) steps, (\d+) right-hand sides \+ (\d+) for (\d+) Jacobians "
                          r"\((derived|by differences)\), (\d+) error-test failures, (\d+) convergence "
                          r"failures, (\d+) linear-solver setups, (\d+) restarts; dense LU: \S+ s of the "
-                         r"run's \S+ s", r.stderr.strip())
+                         r"run's \S+ s \(CVODE BDF; (\d+) steps taken back for their delayed values\)",
+                         r.stderr.strip())
         assert m, r.stderr
         steps, rhs, jac_rhs, jac = (int(m.group(k)) for k in (1, 2, 3, 4))
         assert steps > 10 and rhs >= steps and jac > 0

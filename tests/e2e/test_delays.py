@@ -86,21 +86,23 @@ def test_unit_dde_error_falls_with_tolerance(models):
     assert errors[2] < errors[0] / 100
 
 
+@pytest.mark.parametrize("method", ["bdf", "dirk"])
 @pytest.mark.parametrize("T, t_end", [(0.01, 3.0), (0.002, 2.0)])
-def test_steps_longer_than_the_delay_keep_the_tolerance(models, T, t_end):
+def test_steps_longer_than_the_delay_keep_the_tolerance(models, T, t_end, method):
     """A delay far shorter than the solution's time scale: the solver steps
     past it, reading the past inside each step from the step before,
     extrapolated. The error stays within a small multiple of rtol (measured
-    0.4-2.6x) at every tolerance, and the steps are several delays long
-    (measured 40-158 steps, against 306-1,016 with --max-step T)."""
+    0.4-2.6x with BDF, 0.04-0.07x with ESDIRK) at every tolerance, and the
+    steps pass the delay (measured 40-158 steps with BDF, 37-253 with
+    ESDIRK, against 304-1,016 with --max-step T)."""
     for rtol in (1e-5, 1e-7, 1e-9):
         r = run_sim(models["dde_unit"], "--set", f"T={T}", "--t-end", t_end, "--rtol", rtol,
-                    "--atol", rtol * 1e-3, "--stats")
+                    "--atol", rtol * 1e-3, "--method", method, "--stats")
         assert r.code == 0, r.stderr
         t, x = r.column("t"), r.column("x")
         assert rel_error(x, unit_dde(t, T=T)) < 5 * rtol
         steps = int(r.stderr.split("stats: ")[1].split(" steps")[0])
-        assert steps < 0.6 * t_end / T  # a capped run takes at least t_end / T
+        assert steps < 0.85 * t_end / T  # a capped run takes at least t_end / T
 
 
 def test_he_muscle_steps_past_its_delays_with_the_error_unchanged():
@@ -138,8 +140,11 @@ def test_delayed_logistic_matches_reference(models):
     assert rel_error(x, ref(t)[:, 0]) < 1e-6
 
 
-def test_pendulum_reflex_with_its_delays_matches_reference(sim):
-    r = sim("pendulum_reflex", "--record", "theta,omega", *TIGHT)
+@pytest.mark.parametrize("method", ["bdf", "dirk"])
+def test_pendulum_reflex_with_its_delays_matches_reference(sim, method):
+    """Both steppers, whose steps (BDF: up to 70 ms; ESDIRK: up to 90 ms)
+    pass the 35 ms delay."""
+    r = sim("pendulum_reflex", "--record", "theta,omega", "--method", method, *TIGHT)
     assert r.code == 0, r.stderr
     t, theta = r.column("t"), r.column("theta")
     m, L, g, Kp, Kd, tau = 70.0, 0.9, 9.81, 1200.0, 300.0, 0.035

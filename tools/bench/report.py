@@ -1,13 +1,52 @@
 """What the benchmarks share: a description of what they ran on (the
-machine, the compiler, Python, the nm commit) and the writing of their
+machine, the compiler, Python, the nm commit), a simulator run with its
+--stats and its error against a reference, and the writing of their
 sections into docs/benchmarks.md."""
 from __future__ import annotations
 
+import argparse
 import datetime
 import os
 import platform
+import re
 import subprocess
 from pathlib import Path
+
+import numpy as np
+
+STATS = re.compile(r"stats: (\d+) steps, (\d+) right-hand sides \+ (\d+) for (\d+) Jacobians \(([a-z ]+)\), "
+                   r"(\d+) error-test failures, (\d+) convergence failures, (\d+) linear-solver setups, "
+                   r"(\d+) restarts; (.*): \S+ s of the run's (\S+) s \(([A-Z ]+); (\d+) steps taken back")
+
+
+def options(doc: str, section: str):
+    """The command line of a benchmark that runs the built simulators:
+    --repeats and --docs; returns them and the build directory
+    ($NM_BUILD_DIR, else build/ of the repository)."""
+    ap = argparse.ArgumentParser(description=doc.split("\n\n")[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--docs", type=Path, help=f"rewrite this file's {section} section")
+    a = ap.parse_args()
+    return a, Path(os.environ.get("NM_BUILD_DIR", Path(__file__).resolve().parents[2] / "build"))
+
+
+def run(exe: Path, args: list, out: Path) -> dict:
+    """One run of a simulator: its counters and wall time from --stats
+    (the solver's, without process start-up), and its samples."""
+    p = subprocess.run([str(exe), *args, "--stats", "--out", str(out)], capture_output=True, text=True)
+    if p.returncode != 0:
+        raise SystemExit(f"{exe.name} {' '.join(args)}: {p.stderr.strip()}")
+    m = STATS.search(p.stderr)
+    return dict(steps=int(m[1]), rhs=int(m[2]), jac_rhs=int(m[3]), jac=int(m[4]), how=m[5],
+                err_fails=int(m[6]), conv_fails=int(m[7]), restarts=int(m[9]), linsol=m[10],
+                t=float(m[11]), method=m[12], taken_back=int(m[13]), data=np.load(out))
+
+
+def error(data, ref) -> float:
+    """The largest difference over the recorded signals, relative to each
+    one's peak in ref."""
+    return max(np.abs(data[n] - ref[n]).max() / max(np.abs(ref[n]).max(), 1e-300)
+               for n in ref.dtype.names[1:])
 
 
 def output(*cmd: str, cwd=None) -> str:

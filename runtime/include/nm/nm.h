@@ -346,6 +346,17 @@ typedef enum nm_jacobian {
     NM_JACOBIAN_DIFFERENCES
 } nm_jacobian;
 
+/** The time stepper: CVODE's BDF (orders 1-5), or ARKODE's ESDIRK (order
+ * 4, L-stable, one step), which restarts at a breakpoint (a noise hold, a
+ * step input) at full order and with its step size kept. AUTO (the
+ * default) takes ESDIRK when a run's breakpoints come closer than 10 ms
+ * on average (solver.c), else BDF. */
+typedef enum nm_method {
+    NM_METHOD_AUTO = 0,
+    NM_METHOD_BDF,
+    NM_METHOD_DIRK
+} nm_method;
+
 /** What the last run's solver did, summed over its restarts (at each
  * stimulus's corners CVODE starts again), as CVODE counts it. */
 typedef struct nm_stats {
@@ -362,6 +373,8 @@ typedef struct nm_stats {
     int sparse;              /* 1: KLU (then colours is the Jacobian's colours) */
     int colours;
     int analytic;            /* 1: the Jacobian from the compiler's derivatives */
+    int method;              /* nm_method: the one the run took (BDF or DIRK) */
+    long taken_back;         /* steps taken back: the past they extrapolated was off */
 } nm_stats;
 
 typedef struct nm_sim nm_sim;
@@ -444,6 +457,8 @@ void nm_sim_set_linsol(nm_sim *sim, nm_linsol linsol);
  * default: none). Exact delays need none: a step past the shortest one
  * extrapolates the past within the tolerances. */
 nm_status nm_sim_set_max_step(nm_sim *sim, double max_step);
+/** The time stepper for the runs that follow (nm_method). */
+void nm_sim_set_method(nm_sim *sim, nm_method method);
 /** How the solver gets the Jacobian for the runs that follow (nm_jacobian). */
 void nm_sim_set_jacobian(nm_sim *sim, nm_jacobian jacobian);
 /** J (n_state x n_state, row-major) = d(x')/dx at t = 0 and state x (NULL:
