@@ -297,9 +297,17 @@ const char *nm__delays_error(const nm_delay_line *L)
 
 /* ------------------------------------------------------------ history */
 
+/* The ring slot of the logical-th oldest step (no division: this is the
+ * inner loop of every delayed lookup). */
+static int slot_of(const nm_delay_line *L, int logical)
+{
+    int slot = L->head + logical;
+    return slot >= L->cap ? slot - L->cap : slot;
+}
+
 static double step_time(const nm_delay_line *L, int logical)
 {
-    return L->t_step[(L->head + logical) % L->cap];
+    return L->t_step[slot_of(L, logical)];
 }
 
 /* Double the ring, unrolled so that the oldest step is slot 0 again. */
@@ -378,7 +386,7 @@ static void interpolate(nm_delay_line *L, int i, double s, double *xs)
         else
             hi = mid;
     }
-    int slot = (L->head + lo) % L->cap;
+    int slot = slot_of(L, lo);
     if (s > L->t_step[slot] && s > L->t_extrapolated)
         L->t_extrapolated = s;
     const nm_delay_info *d = &L->model->delays[i];
@@ -394,7 +402,7 @@ double nm__delays_drop_last(nm_delay_line *L, double *x)
     L->count--;
     L->gen++;
     L->t_extrapolated = -HUGE_VAL;
-    int last = (L->head + L->count - 1) % L->cap;
+    int last = slot_of(L, L->count - 1);
     for (int k = 0; k < L->n; k++)
         x[k] = step_value(L, last, k, L->t_step[last]);
     return L->t_step[last];
@@ -406,7 +414,7 @@ double nm__delays_extrapolation_error(nm_delay_line *L, const double *w, double 
     if (t_x == -HUGE_VAL || L->count < 2)
         return -1.0;
     L->t_extrapolated = -HUGE_VAL;
-    int now = (L->head + L->count - 1) % L->cap, before = (L->head + L->count - 2) % L->cap;
+    int now = slot_of(L, L->count - 1), before = slot_of(L, L->count - 2);
     if (t_x > L->t_step[now]) /* reached by a longer attempt CVODE rejected */
         t_x = L->t_step[now];
     *reach = t_x - L->t_step[before];
