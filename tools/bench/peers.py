@@ -8,12 +8,15 @@ right-hand sides and Jacobians a SciPy user writes.
 Each (problem, rtol, tool) runs --repeats times, the tools interleaved, in
 this process: nm through nmc.simulator (its one-off `nmc build` is not
 timed), SciPy's solve_ivp with BDF, LSODA and Radau, given the analytic
-Jacobian, as nm uses its derived one. atol = rtol * the problem's factor
+Jacobian, as nm uses its derived one, and Myokit (its CVODES simulation,
+compiled once, in this process; CVODES takes its Jacobian by
+differences), when it is installed (tools/bench/requirements.txt). atol = rtol * the problem's factor
 for every tool (nm's atol is per state times its unit's scale, 1 here).
 The best wall time is kept. Error: the largest relative difference from
 the reference over the components at the end. Matched accuracy: each
 tool's fastest run whose error is at or below the target.
 
+    .venv/bin/pip install -r tools/bench/requirements.txt
     NM_BUILD_DIR=build .venv/bin/python tools/bench/peers.py [--repeats 3] [--docs docs/benchmarks.md]
 """
 from __future__ import annotations
@@ -35,6 +38,7 @@ END = "<!-- END peers -->"
 RTOLS = [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10]
 TARGETS = [1e-3, 1e-5, 1e-7]
 SCIPY = ["BDF", "LSODA", "Radau"]
+PEERS = [*SCIPY, "Myokit"]
 
 
 def hires(t, y):
@@ -86,6 +90,46 @@ def orego_jac(t, y):
                      [0.161, 0.0, -0.161]])
 
 
+# The same equations for Myokit: name -> (state: (initial, derivative)).
+MYOKIT = {
+    "hires": {"y1": (1, "-1.71 * y1 + 0.43 * y2 + 8.32 * y3 + 0.0007"),
+              "y2": (0, "1.71 * y1 - 8.75 * y2"),
+              "y3": (0, "-10.03 * y3 + 0.43 * y4 + 0.035 * y5"),
+              "y4": (0, "8.32 * y2 + 1.71 * y3 - 1.12 * y4"),
+              "y5": (0, "-1.745 * y5 + 0.43 * y6 + 0.43 * y7"),
+              "y6": (0, "-280 * y6 * y8 + 0.69 * y4 + 1.71 * y5 - 0.43 * y6 + 0.69 * y7"),
+              "y7": (0, "280 * y6 * y8 - 1.81 * y7"),
+              "y8": (0.0057, "-280 * y6 * y8 + 1.81 * y7")},
+    "robertson": {"y1": (1, "-0.04 * y1 + 1e4 * y2 * y3"),
+                  "y2": (0, "0.04 * y1 - 1e4 * y2 * y3 - 3e7 * y2^2"),
+                  "y3": (0, "3e7 * y2^2")},
+    "orego": {"y1": (1, "77.27 * (y2 + y1 * (1 - 8.375e-6 * y1 - y2))"),
+              "y2": (2, "(y3 - (1 + y1) * y2) / 77.27"),
+              "y3": (3, "0.161 * (y1 - y3)")},
+}
+
+
+def myokit_version() -> str:
+    try:
+        import myokit
+    except ImportError:
+        return "not installed"
+    return myokit.__version__
+
+
+def myokit_simulation(name: str):
+    """A compiled Myokit simulation of the problem, or None without Myokit."""
+    try:
+        import myokit
+    except ImportError:
+        return None
+    states = MYOKIT[name]
+    text = "[[model]]\n" + "".join(f"p.{k} = {v[0]}\n" for k, v in states.items()) + \
+        "\n[engine]\ntime = 0 [s] bind time\n    in [s]\n\n[p]\n" + \
+        "".join(f"dot({k}) = {v[1]}\n" for k, v in states.items())
+    return myokit.Simulation(myokit.parse_model(text))
+
+
 # name, f, Jacobian, y0, t_end, atol / rtol, the Test Set's reference at t_end
 PROBLEMS = [
     ("hires", hires, hires_jac, [1, 0, 0, 0, 0, 0, 0, 0.0057], 321.8122, 1e-4,
@@ -119,7 +163,8 @@ def main() -> None:
     for name, f, jac, y0, t_end, atol_factor, ref in PROBLEMS:
         ref = np.array(ref)
         sim = Simulator(MODELS / f"{name}.nm")  # built (and cached) once, not timed
-        results = {tool: [] for tool in ["nm", *SCIPY]}
+        myo = myokit_simulation(name)
+        results = {tool: [] for tool in ["nm", *SCIPY, *(["Myokit"] if myo else [])]}
         for rtol in RTOLS:
             atol = rtol * atol_factor
             cells = []
@@ -128,6 +173,12 @@ def main() -> None:
                     def go():
                         d = sim.run(t_end=t_end, sample=t_end, rtol=rtol, atol=atol)
                         return [d[n][-1] for n in d.dtype.names[1:]], sim.stats()["steps"]
+                elif tool == "Myokit":
+                    def go():
+                        myo.reset()
+                        myo.set_tolerance(abs_tol=atol, rel_tol=rtol)
+                        myo.run(t_end, log=[])
+                        return myo.state(), None
                 else:
                     def go(tool=tool):
                         s = solve_ivp(f, (0.0, t_end), y0, method=tool, rtol=rtol, atol=atol,
@@ -139,6 +190,7 @@ def main() -> None:
                 e = rel_error(y, ref)
                 results[tool].append((t, e))
                 cells.append(f"{t * 1e3:.2f} ms, {e:.1e}")
+            cells += ["not installed"] * (len(PEERS) + 1 - len(cells))
             rows.append(f"| {name} | {rtol:.0e} | " + " | ".join(cells) + " |")
             print(rows[-1], flush=True)
         for target in TARGETS:
@@ -146,11 +198,15 @@ def main() -> None:
                     for tool, runs in results.items()}
             nm = best["nm"]
             cells = []
-            for tool in SCIPY:
-                if nm is None or best[tool] is None:
+            for tool in PEERS:
+                if tool not in best:
+                    cells.append("not installed")
+                elif nm is None or best[tool] is None:
                     cells.append("-" if best[tool] is None else f"{best[tool] * 1e3:.2f} ms")
                 else:
-                    cells.append(f"{best[tool] * 1e3:.2f} ms ({best[tool] / nm:.0f}x)")
+                    r = best[tool] / nm
+                    cells.append(f"{best[tool] * 1e3:.2f} ms ({r:.0f}x)" if r >= 10
+                                 else f"{best[tool] * 1e3:.2f} ms ({r:.2f}x)")
             summary.append(f"| {name} | {target:.0e} | "
                            f"{'-' if nm is None else f'{nm * 1e3:.2f} ms'} | " + " | ".join(cells) + " |")
     m = describe(REPO)
@@ -159,16 +215,16 @@ def main() -> None:
         f"Measured {m['date']} by `tools/bench/peers.py` (best of {a.repeats}, the tools "
         f"interleaved).", "",
         f"**Machine.** {m['nproc']} CPUs, {m['cpu']}; {m['os']}; {m['cc']}. **nm** {m['nm']}; "
-        f"SciPy {scipy.__version__}, NumPy {np.__version__}.", "",
+        f"SciPy {scipy.__version__}, NumPy {np.__version__}; Myokit {myokit_version()}.", "",
         "Matched accuracy: each tool's fastest run (over rtol 1e-3 to 1e-10) whose largest "
         "relative error at the end is at or below the target; in brackets SciPy's time over "
         "nm's. `-`: no run reached it.", "",
-        "| problem | error target | nm | SciPy BDF | SciPy LSODA | SciPy Radau |",
-        "|---|---|---|---|---|---|",
+        "| problem | error target | nm | SciPy BDF | SciPy LSODA | SciPy Radau | Myokit |",
+        "|---|---|---|---|---|---|---|",
         *summary, "",
         "Every run: wall time, largest relative error at the end.", "",
-        "| problem | rtol | nm | SciPy BDF | SciPy LSODA | SciPy Radau |",
-        "|---|---|---|---|---|---|",
+        "| problem | rtol | nm | SciPy BDF | SciPy LSODA | SciPy Radau | Myokit |",
+        "|---|---|---|---|---|---|---|",
         *rows, "", END])
     if a.docs:
         write_section(a.docs, BEGIN, END, text, "Stiff test problems: nm vs SciPy")
