@@ -723,18 +723,11 @@ nm_status nm_eigen(const nm_linear *lin, double *re, double *im, double *vr)
     if (n == 0)
         return NM_OK;
     double *a = malloc((size_t)n * (size_t)n * sizeof *a);
-    double *v = vr != NULL ? vr : malloc((size_t)n * (size_t)n * sizeof *v);
-    if (a == NULL || v == NULL) {
-        free(a);
-        if (vr == NULL)
-            free(v);
+    if (a == NULL)
         return NM_ERR_MEMORY;
-    }
     memcpy(a, lin->A, (size_t)n * (size_t)n * sizeof *a);
-    lapack_int info = nm__dgeev(lin->lapack, n, a, re, im, v);
+    lapack_int info = nm__dgeev(lin->lapack, n, a, re, im, vr);
     free(a);
-    if (vr == NULL)
-        free(v);
     return info == 0 ? NM_OK : NM_ERR_SOLVER;
 }
 

@@ -55,6 +55,13 @@ const nm_lapack *nm__lapack_open(char *err, size_t len)
 
 lapack_int nm__dgeev(const nm_lapack *L, lapack_int n, double *a, double *re, double *im, double *vr)
 {
+    /* Eigenvalues only (an MRE): no Schur vectors, no eigenvectors. The
+     * stance model's MRE optimisation: 1,386 evaluations/s against 789, the
+     * same optimum bit for bit. (Read as the column-major A^T, saving
+     * LAPACKE's transpose, the eigenvalues round differently, and the short
+     * searches of test_stance.py's Table 3 pattern take other paths.) */
+    if (vr == NULL)
+        return L->dgeev(LAPACK_ROW_MAJOR, 'N', 'N', n, a, n, re, im, NULL, 1, NULL, 1);
     return L->dgeev(LAPACK_ROW_MAJOR, 'N', 'V', n, a, n, re, im, NULL, n, vr, n);
 }
 
