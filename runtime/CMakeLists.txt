@@ -44,6 +44,7 @@ add_library(nmrt STATIC
   src/sim.c
   src/solver.c
   src/stepper.c
+  src/system.c
   src/delay.c
   src/analysis.c
   src/optimise.c

@@ -83,7 +83,10 @@ class Simulator:
             ("nm_rows_name", S, [P, I]), ("nm_sim_set_linsol", None, [P, I]),
             ("nm_sim_stats", None, [P, ctypes.POINTER(_Stats)]),
             ("nm_sim_set_jacobian", None, [P, I]), ("nm_sim_set_max_step", I, [P, D]),
-            ("nm_sim_set_method", None, [P, I]),
+            ("nm_sim_set_method", None, [P, I]), ("nm_sim_system_size", I, [P]),
+            ("nm_sim_set_delays", I, [P, I, I]),
+            ("nm_sim_system_initial", I, [P, ctypes.POINTER(D)]),
+            ("nm_sim_system_rhs", I, [P, D, ctypes.POINTER(D), ctypes.POINTER(D)]),
             ("nm_sim_jacobian", I, [P, ctypes.POINTER(D), I, ctypes.POINTER(D)]),
             ("nm_sim_initial", I, [P, ctypes.POINTER(D)]),
         ]:
@@ -157,6 +160,41 @@ class Simulator:
         if self._lib.nm_sim_initial(self._sim, x0.ctypes.data_as(ctypes.POINTER(ctypes.c_double))) < 0:
             self._check(1)
         return x0
+
+    def delays(self, mode: str):
+        """Exact delays ("exact", the default) or Padé filters ("pade:N",
+        N = 1..8) for what follows, as --delays."""
+        if mode == "exact":
+            self._check(self._lib.nm_sim_set_delays(self._sim, 0, 0))
+            return
+        order = mode[5:] if mode.startswith("pade:") else ""
+        if not order.isdigit():
+            raise SimulationError(f"delays: expected exact or pade:N, got {mode!r}")
+        self._check(self._lib.nm_sim_set_delays(self._sim, 1, int(order)))
+
+    def system(self):
+        """The system the solver integrates, for another integrator: (y0,
+        f) with y0 its initial state (the model's states, then with Padé
+        delays each delay's filter states) and f(t, y) its right-hand side
+        as a new array. Exact delays need a run's history: set Padé delays
+        first (delays("pade:N"))."""
+        import numpy as np
+        n = self._lib.nm_sim_system_size(self._sim)
+        if n < 0:
+            self._check(1)
+        D = ctypes.POINTER(ctypes.c_double)
+        y0 = np.empty(n)
+        self._check(self._lib.nm_sim_system_initial(self._sim, y0.ctypes.data_as(D)))
+        lib, sim = self._lib, self._sim
+
+        def f(t, y):
+            y = np.ascontiguousarray(y, dtype=float)
+            if y.size != n:
+                raise SimulationError(f"system: y has {y.size} values, the system {n}")
+            dy = np.empty(n)
+            self._check(lib.nm_sim_system_rhs(sim, float(t), y.ctypes.data_as(D), dy.ctypes.data_as(D)))
+            return dy
+        return y0, f
 
     def jacobian(self, x=None, derived: bool = True):
         """d(x')/dx (n_state x n_state) at t = 0 and state x (default: the

@@ -49,3 +49,34 @@ def test_model_errors_are_diagnostics(tmp_path):
     bad.write_text("model bad\nstate x = 1\nx' = -y\n")
     with pytest.raises(SimulationError, match=r"bad.nm:3:7: error: unknown name 'y'"):
         Simulator(bad)
+
+
+def test_system_is_the_solvers_own():
+    """Simulator.system() hands another integrator the equations nm solves:
+    SciPy's Radau on it lands where nm's run does (measured 2e-11 of the
+    peak); with Padé delays it has the filter states after the model's, at
+    rest; exact delays are refused, with the reason."""
+    from scipy.integrate import solve_ivp
+    osc = Simulator(REPO / "models" / "examples" / "oscillator.nm", experiment="release")
+    y0, f = osc.system()
+    np.testing.assert_array_equal(y0, osc.initial())
+    ref = osc.run(rtol=1e-10, atol=1e-13)
+    r = solve_ivp(f, (0.0, ref["t"][-1]), y0, method="Radau", rtol=1e-10, atol=1e-13, t_eval=ref["t"])
+    for k, name in enumerate(("x", "v")):
+        assert np.abs(r.y[k] - ref[name]).max() < 1e-8 * np.abs(ref[name]).max(), name
+
+    he = Simulator(REPO / "models" / "he2001" / "single_muscle.nm", experiment="ramp_hold")
+    with pytest.raises(SimulationError, match=r"^the system with exact delays needs a run's "
+                                              r"history: set Padé delays"):
+        he.system()
+    he.delays("pade:3")
+    y0, f = he.system()
+    n = he.initial().size
+    assert y0.size == n + 5 * 3  # five delays, three filter states each
+    np.testing.assert_array_equal(y0[:n], he.initial())
+    # each filter starts at rest at its quantity's value at t = 0: it does
+    # not move then, while the model's states do
+    dy = f(0.0, y0)
+    assert dy.size == y0.size and np.all(dy[n:] == 0.0) and np.any(dy[:n] != 0.0)
+    with pytest.raises(SimulationError, match="delays: expected exact or pade:N, got 'pade'"):
+        he.delays("pade")

@@ -457,6 +457,15 @@ void nm_sim_set_linsol(nm_sim *sim, nm_linsol linsol);
  * default: none). Exact delays need none: a step past the shortest one
  * extrapolates the past within the tolerances. */
 nm_status nm_sim_set_max_step(nm_sim *sim, double max_step);
+/** The system the solver integrates, for another integrator or one's own
+ * analysis: the model's states, then (Padé delays) each delay's filter
+ * states; with exact delays (they need a run's history) these refuse.
+ * Its size (-1 on a refusal, nm_sim_error says why), its initial state
+ * (the model's initial values, filters at rest), and its right-hand side
+ * at (t, y), the stimuli right-continuous at t. */
+int nm_sim_system_size(nm_sim *sim);
+nm_status nm_sim_system_initial(nm_sim *sim, double *y);
+nm_status nm_sim_system_rhs(nm_sim *sim, double t, const double *y, double *dy);
 /** The time stepper for the runs that follow (nm_method). */
 void nm_sim_set_method(nm_sim *sim, nm_method method);
 /** How the solver gets the Jacobian for the runs that follow (nm_jacobian). */

@@ -1,0 +1,83 @@
+/*
+ * The system the solver integrates, outside a run: its size, its initial
+ * state and its right-hand side, so that another integrator (SciPy's, in
+ * tools/bench/peers.py) or a user's own analysis can take the same
+ * equations. The model's states come first and, with Padé delays, each
+ * delay's filter states after them; exact delays need a run's history and
+ * are refused.
+ */
+#include <stdlib.h>
+#include <string.h>
+
+#include "nm_internal.h"
+
+/* An evaluation context for sim's system at time t: params, experiment,
+ * the segment t starts (stimuli right-continuous there) and the delay
+ * line, in Padé mode. */
+static nm_status system_open(nm_sim *sim, double t, nm_eval *ev, nm_stim_check *check,
+                             nm_delay_line **L)
+{
+    const nm_model *m = sim->model;
+    *L = NULL;
+    if (m->n_delay > 0 && sim->delay_mode == NM_DELAY_EXACT)
+        return nm__fail(sim, NM_ERR_USAGE, "the system with exact delays needs a run's history: "
+                        "set Padé delays (--delays pade:N) for its right-hand side");
+    nm_status st = nm__check_params(sim);
+    if (st == NM_OK)
+        st = nm__delays_create(sim, sim->delay_mode, sim->pade_order, 0.0, L);
+    memset(check, 0, sizeof *check);
+    *ev = (nm_eval){.p = sim->p, .experiment = sim->experiment, .t_seg = t, .delays = *L,
+                    .check = check};
+    return st;
+}
+
+int nm_sim_system_size(nm_sim *sim)
+{
+    if (sim == NULL)
+        return -1;
+    nm_eval ev;
+    nm_stim_check check;
+    nm_delay_line *L;
+    int n = system_open(sim, 0.0, &ev, &check, &L) == NM_OK
+                ? sim->model->n_state + nm__delays_n_aug(L) : -1;
+    nm__delays_free(L);
+    return n;
+}
+
+nm_status nm_sim_system_initial(nm_sim *sim, double *y)
+{
+    if (sim == NULL || y == NULL)
+        return NM_ERR_USAGE;
+    sim->error[0] = '\0';
+    nm_eval ev;
+    nm_stim_check check;
+    nm_delay_line *L;
+    nm_status st = system_open(sim, 0.0, &ev, &check, &L);
+    if (st == NM_OK) {
+        sim->model->initial(&ev, y);
+        nm__delays_start(L, &ev, y, y + sim->model->n_state);
+    }
+    nm__delays_free(L);
+    return st;
+}
+
+nm_status nm_sim_system_rhs(nm_sim *sim, double t, const double *y, double *dy)
+{
+    if (sim == NULL || y == NULL || dy == NULL)
+        return NM_ERR_USAGE;
+    sim->error[0] = '\0';
+    const nm_model *m = sim->model;
+    nm_eval ev;
+    nm_stim_check check;
+    nm_delay_line *L;
+    nm_status st = system_open(sim, t, &ev, &check, &L);
+    if (st == NM_OK) {
+        nm__delays_bind(L, y);
+        if (m->rhs(&ev, t, y, dy) != 0)
+            st = nm__fail(sim, NM_ERR_SOLVER, "the right-hand side failed at t = %g s", t);
+        else if (nm__delays_n_aug(L) > 0)
+            nm__delays_pade_rhs(L, &ev, t, y, dy + m->n_state);
+    }
+    nm__delays_free(L);
+    return st;
+}
