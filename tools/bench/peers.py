@@ -1,5 +1,8 @@
-"""nm against SciPy's stiff solvers on stiff test problems of the ODE
-literature with published reference solutions: HIRES, ROBER (Robertson)
+"""nm against SciPy's stiff solvers (and Myokit) on stiff test problems of
+the ODE literature with published reference solutions, and on nm's own
+models with SciPy integrating nm's compiled right-hand side.
+
+The test problems: HIRES, ROBER (Robertson)
 and OREGO (the Oregonator) of the Test Set for IVP Solvers (F. Mazzia and
 F. Iavernaro, University of Bari; reference values from RADAU5 in
 quadruple precision), as tools/bench/models/*.nm and as the NumPy
@@ -16,11 +19,20 @@ The best wall time is kept. Error: the largest relative difference from
 the reference over the components at the end. Matched accuracy: each
 tool's fastest run whose error is at or below the target.
 
+nm's models (delays as Padé filters, which SciPy can integrate): SciPy's
+BDF and LSODA take the system's right-hand side from nm
+(Simulator.system(): the compiled C, one ctypes call an evaluation) and
+its Jacobian by differences, as nm does with Padé states; the reference
+is nm at rtol 1e-10 (checked against SciPy's Radau at rtol 1e-10), the
+error the largest difference over the model's states on the sample grid,
+relative to each state's peak (or 1e-9, if larger).
+
     .venv/bin/pip install -r tools/bench/requirements.txt
     NM_BUILD_DIR=build .venv/bin/python tools/bench/peers.py [--repeats 3] [--docs docs/benchmarks.md]
 """
 from __future__ import annotations
 
+import subprocess
 import time
 from pathlib import Path
 
@@ -147,6 +159,101 @@ def rel_error(y, ref):
     return float(np.max(np.abs(np.asarray(y) - ref) / np.abs(ref)))
 
 
+# nm's models: (file under models/, simulator name, experiment, delays)
+OWN = [
+    ("examples/oscillator.nm", "oscillator", "release", None),
+    ("examples/pendulum_reflex.nm", "pendulum_reflex", "push_recovery", "pade:3"),
+    ("he2001/single_muscle.nm", "he2001_single", "ramp_hold", "pade:3"),
+    ("he2001/agonist_antagonist.nm", "he2001_pair", "drive_step", "pade:3"),
+]
+OWN_RTOLS = [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8]
+OWN_TARGETS = [1e-3, 1e-5]
+
+
+def state_names(exe: Path) -> list:
+    """The model's states, from the simulator's --list."""
+    out = subprocess.run([str(exe), "--list"], capture_output=True, text=True, check=True).stdout
+    return [line.split()[0] for line in out.splitlines() if line.split()[1:2] == ["state"]]
+
+
+def own_models(build: Path, repeats: int):
+    """Rows of nm's models against SciPy on nm's right-hand side: every
+    run, and the matched-accuracy summary."""
+    rows, summary = [], []
+    for path, exe, experiment, delays in OWN:
+        sim = Simulator(REPO / "models" / path, experiment=experiment)
+        if delays:
+            sim.delays(delays)
+        states = state_names(build / "models" / exe)
+        sim.record(*states)
+        ref = sim.run(rtol=1e-10, atol=1e-13)
+        grid = ref["t"]
+        y0, f = sim.system()
+        check = scipy_run(f, grid, y0, "Radau", 1e-10, 1e-13)
+        ref_check = "failed" if check is None else f"{state_error(check, ref, states):.0e}"
+        results = {tool: [] for tool in ["nm", "BDF", "LSODA"]}
+        for rtol in OWN_RTOLS:
+            atol = rtol * 1e-3
+            cells = []
+            for tool in results:
+                if tool == "nm":
+                    def go():
+                        d = sim.run(rtol=rtol, atol=atol)
+                        return np.array([d[s] for s in states])
+                else:
+                    def go(tool=tool):
+                        return scipy_run(f, grid, y0, tool, rtol, atol)
+                t, y = timed(go, repeats)
+                if y is None:
+                    cells.append("failed")
+                    continue
+                e = state_error(y, ref, states)
+                results[tool].append((t, e))
+                cells.append(f"{t * 1e3:.1f} ms, {e:.1e}")
+            rows.append(f"| {exe} {experiment} ({delays or 'no delays'}) | {rtol:.0e} | "
+                        + " | ".join(cells) + " |")
+            print(rows[-1], flush=True)
+        for target in OWN_TARGETS:
+            best = {tool: min((t for t, e in runs if e <= target), default=None)
+                    for tool, runs in results.items()}
+            cells = [ratio_cell(best[tool], best["nm"]) for tool in ("BDF", "LSODA")]
+            summary.append(f"| {exe} {experiment} ({delays or 'no delays'}, {len(y0)} states) "
+                           f"| {target:.0e} | {ratio_cell(best['nm'], None)} | " + " | ".join(cells)
+                           + f" | {ref_check} |")
+    return rows, summary
+
+
+def scipy_run(f, grid, y0, method, rtol, atol):
+    """The states on grid by solve_ivp, or None where it fails (nm's
+    right-hand side gives NaN at some of the trial points SciPy takes, from
+    which nm's solver retries a shorter step: SciPy cannot)."""
+    try:
+        with np.errstate(all="ignore"):
+            r = solve_ivp(f, (0.0, grid[-1]), y0, method=method, rtol=rtol, atol=atol, t_eval=grid)
+    except ValueError:
+        return None
+    return r.y if r.success and r.y.shape[1] == len(grid) else None
+
+
+def state_error(y, ref, states):
+    """The largest difference over the states on the grid, relative to each
+    one's peak or to 1e-9 (nm's default atol, SI), the larger: a state held
+    at 0 (the He muscle's clamped mass, 1e-27 m of rounding) is not divided
+    by its rounding."""
+    return max(np.abs(y[k] - ref[s]).max() / max(np.abs(ref[s]).max(), 1e-9)
+               for k, s in enumerate(states))
+
+
+def ratio_cell(t, nm):
+    """A matched-accuracy cell: the time, and over nm's in brackets."""
+    if t is None:
+        return "-"
+    if nm is None:
+        return f"{t * 1e3:.2f} ms"
+    r = t / nm
+    return f"{t * 1e3:.2f} ms ({r:.0f}x)" if r >= 10 else f"{t * 1e3:.2f} ms ({r:.2f}x)"
+
+
 def timed(fn, repeats):
     best, out = None, None
     for _ in range(repeats):
@@ -158,7 +265,7 @@ def timed(fn, repeats):
 
 
 def main() -> None:
-    a, _ = options(__doc__, "peers")
+    a, build = options(__doc__, "peers")
     rows, summary = [], []
     for name, f, jac, y0, t_end, atol_factor, ref in PROBLEMS:
         ref = np.array(ref)
@@ -199,16 +306,10 @@ def main() -> None:
             nm = best["nm"]
             cells = []
             for tool in PEERS:
-                if tool not in best:
-                    cells.append("not installed")
-                elif nm is None or best[tool] is None:
-                    cells.append("-" if best[tool] is None else f"{best[tool] * 1e3:.2f} ms")
-                else:
-                    r = best[tool] / nm
-                    cells.append(f"{best[tool] * 1e3:.2f} ms ({r:.0f}x)" if r >= 10
-                                 else f"{best[tool] * 1e3:.2f} ms ({r:.2f}x)")
+                cells.append(ratio_cell(best[tool], nm) if tool in best else "not installed")
             summary.append(f"| {name} | {target:.0e} | "
                            f"{'-' if nm is None else f'{nm * 1e3:.2f} ms'} | " + " | ".join(cells) + " |")
+    own_rows, own_summary = own_models(build, a.repeats)
     m = describe(REPO)
     text = "\n".join([
         BEGIN, "",
@@ -225,7 +326,15 @@ def main() -> None:
         "Every run: wall time, largest relative error at the end.", "",
         "| problem | rtol | nm | SciPy BDF | SciPy LSODA | SciPy Radau | Myokit |",
         "|---|---|---|---|---|---|---|",
-        *rows, "", END])
+        *rows, "",
+        "nm's models, SciPy integrating nm's compiled right-hand side (matched accuracy, as "
+        "above; `reference check`: the reference against SciPy's Radau at rtol 1e-10).", "",
+        "| model, experiment | error target | nm | SciPy BDF | SciPy LSODA | reference check |",
+        "|---|---|---|---|---|---|",
+        *own_summary, "",
+        "| model, experiment | rtol | nm | SciPy BDF | SciPy LSODA |",
+        "|---|---|---|---|---|",
+        *own_rows, "", END])
     if a.docs:
         write_section(a.docs, BEGIN, END, text, "Stiff test problems: nm vs SciPy")
 
