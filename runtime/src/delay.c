@@ -3,7 +3,11 @@
  *
  * Exact mode keeps, for every accepted CVODE step, the step's interpolating
  * polynomial (CVodeGetDky at the step's end, k = 0..q, scaled by 1/k!) in a
- * ring buffer that holds only the longest delay's window. A delayed value
+ * ring buffer that holds only the longest delay's window, and of the
+ * polynomial only its q + 1 coefficients of the states some delay reads:
+ * after each restart BDF takes ~100 steps of order 1-2 within that window,
+ * which a fixed six coefficients of every state made 184 MB for 1,000 He
+ * reflex muscles. A delayed value
  * x(t - T) is that polynomial evaluated at t - T, with the delayed quantity
  * recomputed from the interpolated past state, so the history is exactly as
  * accurate as CVODE's own dense output. A step longer than the shortest
@@ -47,18 +51,23 @@ struct nm_delay_line {
     double *hist0;
     unsigned char *hist0_state; /* 0 not yet, 1 computing, 2 ready */
     const double *x0;           /* the initial state (owned by the caller) */
-    /* Exact mode: ring buffer of step polynomials. */
+    /* Exact mode: ring buffer of step polynomials, each step's q + 1 rows
+     * of n_read coefficients a block of the circular arena. */
     int cap, head, count;
     double *t_step;
     int *q_step;
-    double *coef;               /* cap * NM_DELAY_NCOEF * n */
+    size_t *off_step;           /* where each step's block starts in the arena */
+    double *arena;
+    size_t arena_cap, a_head, a_tail; /* the oldest block's start, the newest's end */
     double *scratch;            /* NM_DELAY_DEPTH * n interpolated past states */
     int depth;
     /* Steps longer than the shortest delay read their own span from the
      * last step's polynomial, extrapolated: the furthest time since the
      * last stored step that a lookup reached (-HUGE_VAL: none). */
     double t_extrapolated;
-    unsigned char *read;        /* n: does some delay read state k? */
+    int n_read;
+    int *read_list;             /* n_read: the states some delay reads, ascending */
+    int *packed;                /* n: state k's place in read_list, -1 if no delay reads it */
     /* Exact mode: each delay's last value, at s in segment t_seg, valid
      * while the history is the same (generation): the Newton iterations of
      * a step evaluate the right-hand side again at one time. */
@@ -213,19 +222,27 @@ nm_status nm__delays_create(nm_sim *sim, nm_delay_mode mode, int order, double t
     L->u_stamp = calloc(nd, sizeof *L->u_stamp);
     L->scratch = calloc(NM_DELAY_DEPTH * n, sizeof *L->scratch);
     L->pert = calloc(nd, sizeof *L->pert);
-    L->read = calloc(n, 1);
+    L->read_list = calloc(n, sizeof *L->read_list);
+    L->packed = calloc(n, sizeof *L->packed);
     L->last_s = calloc(nd, sizeof *L->last_s);
     L->last_seg = calloc(nd, sizeof *L->last_seg);
     L->last_v = calloc(nd, sizeof *L->last_v);
     L->last_gen = calloc(nd, sizeof *L->last_gen);
     if (!L->T || !L->hist0 || !L->hist0_state || !L->u || !L->u_stamp || !L->scratch || !L->pert
-        || !L->read || !L->last_s || !L->last_seg || !L->last_v || !L->last_gen)
+        || !L->read_list || !L->packed || !L->last_s || !L->last_seg || !L->last_v || !L->last_gen)
         return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    for (int k = 0; k < L->n; k++)
+        L->packed[k] = -1;
     for (int i = 0; i < L->nd; i++) {
         const nm_delay_info *d = &m->delays[i];
         for (int r = 0; r < (d->states != NULL ? d->n_states : L->n); r++)
-            L->read[d->states != NULL ? d->states[r] : r] = 1;
+            L->packed[d->states != NULL ? d->states[r] : r] = 0;
     }
+    for (int k = 0; k < L->n; k++)
+        if (L->packed[k] == 0) {
+            L->packed[k] = L->n_read;
+            L->read_list[L->n_read++] = k;
+        }
     m->delay_times(sim->p, L->T);
     L->t_min = HUGE_VAL;
     for (int i = 0; i < L->nd; i++) {
@@ -250,8 +267,10 @@ nm_status nm__delays_create(nm_sim *sim, nm_delay_mode mode, int order, double t
     L->cap = 64;
     L->t_step = malloc((size_t)L->cap * sizeof *L->t_step);
     L->q_step = malloc((size_t)L->cap * sizeof *L->q_step);
-    L->coef = malloc((size_t)L->cap * NM_DELAY_NCOEF * n * sizeof *L->coef);
-    if (!L->t_step || !L->q_step || !L->coef)
+    L->off_step = malloc((size_t)L->cap * sizeof *L->off_step);
+    L->arena_cap = (size_t)L->cap * 3 * (size_t)L->n_read + 1;
+    L->arena = malloc(L->arena_cap * sizeof *L->arena);
+    if (!L->t_step || !L->q_step || !L->off_step || !L->arena)
         return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
     return NM_OK;
 }
@@ -260,14 +279,16 @@ void nm__delays_free(nm_delay_line *L)
 {
     if (L == NULL)
         return;
-    free(L->coef);
+    free(L->arena);
+    free(L->off_step);
     free(L->q_step);
     free(L->t_step);
     free(L->shift_kink);
     free(L->shift);
     free(L->scratch);
     free(L->pert);
-    free(L->read);
+    free(L->read_list);
+    free(L->packed);
     free(L->last_s);
     free(L->last_seg);
     free(L->last_v);
@@ -314,31 +335,74 @@ static double step_time(const nm_delay_line *L, int logical)
 static int grow(nm_delay_line *L)
 {
     int cap = 2 * L->cap;
-    size_t stride = NM_DELAY_NCOEF * (size_t)L->n;
     double *t = malloc((size_t)cap * sizeof *t);
     int *q = malloc((size_t)cap * sizeof *q);
-    double *c = malloc((size_t)cap * stride * sizeof *c);
-    if (!t || !q || !c) {
+    size_t *off = malloc((size_t)cap * sizeof *off);
+    if (!t || !q || !off) {
         free(t);
         free(q);
-        free(c);
+        free(off);
         return -1;
     }
     for (int k = 0; k < L->count; k++) {
-        int slot = (L->head + k) % L->cap;
+        int slot = slot_of(L, k);
         t[k] = L->t_step[slot];
         q[k] = L->q_step[slot];
-        memcpy(c + (size_t)k * stride, L->coef + (size_t)slot * stride, stride * sizeof *c);
+        off[k] = L->off_step[slot];
     }
     free(L->t_step);
     free(L->q_step);
-    free(L->coef);
+    free(L->off_step);
     L->t_step = t;
     L->q_step = q;
-    L->coef = c;
+    L->off_step = off;
     L->cap = cap;
     L->head = 0;
     return 0;
+}
+
+static size_t block_size(const nm_delay_line *L, int slot)
+{
+    return (size_t)(L->q_step[slot] + 1) * (size_t)L->n_read;
+}
+
+/* need contiguous doubles at the arena's tail, for the step about to be
+ * slot; the arena is repacked, twice as large, when they do not fit. */
+static double *arena_take(nm_delay_line *L, size_t need)
+{
+    if (L->count == 0)
+        L->a_head = L->a_tail = 0;
+    size_t at;
+    if (L->a_tail >= L->a_head && L->arena_cap - L->a_tail >= need) {
+        at = L->a_tail;         /* free after the newest block */
+    } else if (L->a_tail >= L->a_head && L->a_head > need) {
+        at = 0;                 /* wrap to the start */
+    } else if (L->a_tail < L->a_head && L->a_head - L->a_tail > need) {
+        at = L->a_tail;         /* wrapped: free between newest and oldest */
+    } else {
+        size_t used = 0;
+        for (int k = 0; k < L->count; k++)
+            used += block_size(L, slot_of(L, k));
+        size_t cap = 2 * (used + need) + 1;
+        double *a = malloc(cap * sizeof *a);
+        if (a == NULL)
+            return NULL;
+        size_t pos = 0;
+        for (int k = 0; k < L->count; k++) {
+            int slot = slot_of(L, k);
+            size_t size = block_size(L, slot);
+            memcpy(a + pos, L->arena + L->off_step[slot], size * sizeof *a);
+            L->off_step[slot] = pos;
+            pos += size;
+        }
+        free(L->arena);
+        L->arena = a;
+        L->arena_cap = cap;
+        L->a_head = 0;
+        at = pos;
+    }
+    L->a_tail = at + need;
+    return L->arena + at;
 }
 
 double *nm__delays_new_step(nm_delay_line *L, double t, int q, double t_oldest_needed)
@@ -350,26 +414,40 @@ double *nm__delays_new_step(nm_delay_line *L, double t, int q, double t_oldest_n
     while (L->count > 1 && step_time(L, 0) < keep_from && step_time(L, 1) < keep_from) {
         L->head = (L->head + 1) % L->cap;
         L->count--;
+        L->a_head = L->off_step[L->head];
     }
     if (L->count == L->cap && grow(L) < 0)
         return NULL;
     L->gen++;
-    int slot = (L->head + L->count) % L->cap;
+    int slot = slot_of(L, L->count);
+    q = q < NM_DELAY_NCOEF - 1 ? q : NM_DELAY_NCOEF - 1;
+    double *c = arena_take(L, (size_t)(q + 1) * (size_t)L->n_read);
+    if (c == NULL)
+        return NULL;
     L->t_step[slot] = t;
-    L->q_step[slot] = q < NM_DELAY_NCOEF - 1 ? q : NM_DELAY_NCOEF - 1;
+    L->q_step[slot] = q;
+    L->off_step[slot] = (size_t)(c - L->arena);
     L->count++;
-    return L->coef + (size_t)slot * NM_DELAY_NCOEF * (size_t)L->n;
+    return c;
 }
 
-/* State k at s from the polynomial of the step in slot (Horner in s - t_j). */
-static double step_value(const nm_delay_line *L, int slot, int k, double s)
+const int *nm__delays_read_list(const nm_delay_line *L, int *n_read)
 {
-    const double *c = L->coef + (size_t)slot * NM_DELAY_NCOEF * (size_t)L->n;
+    *n_read = L != NULL ? L->n_read : 0;
+    return L != NULL ? L->read_list : NULL;
+}
+
+/* Read state j (of read_list) at s from the polynomial of the step in slot
+ * (Horner in s - t_j). */
+static double step_value(const nm_delay_line *L, int slot, int j, double s)
+{
+    const double *c = L->arena + L->off_step[slot];
     double dt = s - L->t_step[slot];
     int q = L->q_step[slot];
-    double v = c[(size_t)q * (size_t)L->n + (size_t)k];
-    for (int j = q - 1; j >= 0; j--)
-        v = v * dt + c[(size_t)j * (size_t)L->n + (size_t)k];
+    size_t n = (size_t)L->n_read;
+    double v = c[(size_t)q * n + (size_t)j];
+    for (int r = q - 1; r >= 0; r--)
+        v = v * dt + c[(size_t)r * n + (size_t)j];
     return v;
 }
 
@@ -393,19 +471,17 @@ static void interpolate(nm_delay_line *L, int i, double s, double *xs)
     int m = d->states != NULL ? d->n_states : L->n;
     for (int r = 0; r < m; r++) {
         int k = d->states != NULL ? d->states[r] : r;
-        xs[k] = step_value(L, slot, k, s);
+        xs[k] = step_value(L, slot, L->packed[k], s);
     }
 }
 
-double nm__delays_drop_last(nm_delay_line *L, double *x)
+double nm__delays_drop_last(nm_delay_line *L)
 {
     L->count--;
     L->gen++;
     L->t_extrapolated = -HUGE_VAL;
-    int last = slot_of(L, L->count - 1);
-    for (int k = 0; k < L->n; k++)
-        x[k] = step_value(L, last, k, L->t_step[last]);
-    return L->t_step[last];
+    L->a_tail = L->off_step[slot_of(L, L->count)];
+    return L->t_step[slot_of(L, L->count - 1)];
 }
 
 double nm__delays_extrapolation_error(nm_delay_line *L, const double *w, double *reach, int *order)
@@ -421,15 +497,11 @@ double nm__delays_extrapolation_error(nm_delay_line *L, const double *w, double 
     *order = L->q_step[before];
     /* Only the states some delay reads count (NULL states: all of them). */
     double sum = 0.0;
-    int n_read = 0;
-    for (int k = 0; k < L->n; k++) {
-        if (!L->read[k])
-            continue;
-        double e = (step_value(L, now, k, t_x) - step_value(L, before, k, t_x)) * w[k];
+    for (int j = 0; j < L->n_read; j++) {
+        double e = (step_value(L, now, j, t_x) - step_value(L, before, j, t_x)) * w[L->read_list[j]];
         sum += e * e;
-        n_read++;
     }
-    return n_read > 0 ? sqrt(sum / n_read) : 0.0;
+    return L->n_read > 0 ? sqrt(sum / L->n_read) : 0.0;
 }
 
 void nm__delays_start(nm_delay_line *L, const nm_eval *ev, const double *x0, double *z0)
@@ -446,8 +518,8 @@ void nm__delays_start(nm_delay_line *L, const nm_eval *ev, const double *x0, dou
     if (L->mode == NM_DELAY_EXACT) {
         /* A zero-order "step" at t = 0 holds x0, so a lookup at 0 is exact. */
         double *c = nm__delays_new_step(L, 0.0, 0, 0.0);
-        if (c != NULL && L->n > 0)
-            memcpy(c, x0, (size_t)L->n * sizeof *c);
+        for (int j = 0; c != NULL && j < L->n_read; j++)
+            c[j] = x0[L->read_list[j]];
         return;
     }
     /* Padé: each filter at rest at the value its quantity has before t = 0.

@@ -299,9 +299,13 @@ const char *nm__delays_error(const nm_delay_line *L);
  * augmented states) is set to each filter's rest state. */
 void nm__delays_start(nm_delay_line *L, const nm_eval *ev, const double *x0, double *z0);
 /* Storage for an accepted step's polynomial ending at t, order q: the caller
- * writes d^k x/dt^k (t) / k! for k = 0..q at stride n_state. Steps older than
- * t_oldest_needed minus the longest delay are dropped. NULL: out of memory. */
+ * writes d^k x_i/dt^k (t) / k! for k = 0..q, i the read states
+ * (nm__delays_read_list), at [k * n_read + j] for i = list[j]. Steps older
+ * than t_oldest_needed minus the longest delay are dropped. NULL: out of
+ * memory. */
 double *nm__delays_new_step(nm_delay_line *L, double t, int q, double t_oldest_needed);
+/* The states some delay reads (ascending, *n_read of them). */
+const int *nm__delays_read_list(const nm_delay_line *L, int *n_read);
 /* After a step is stored: how far the lookups of that step reached past the
  * step before (*reach, s) and the RMS, weighted by w (1 / CVODE's
  * tolerance per state), of the states delays read at that time, from the
@@ -310,9 +314,9 @@ double *nm__delays_new_step(nm_delay_line *L, double t, int q, double t_oldest_n
  * lookup extrapolated. */
 double nm__delays_extrapolation_error(nm_delay_line *L, const double *w, double *reach,
                                       int *order);
-/* Forget the last stored step (of at least two); x = the state where the
- * one before ended, which is returned. */
-double nm__delays_drop_last(nm_delay_line *L, double *x);
+/* Forget the last stored step (of at least two); returns when the one
+ * before ended. */
+double nm__delays_drop_last(nm_delay_line *L);
 /* The params or inputs changed (a live edit): forget the delayed values
  * kept since the last step. */
 void nm__delays_changed(nm_delay_line *L);

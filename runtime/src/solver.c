@@ -53,6 +53,9 @@ typedef struct nm_run {
     /* SUNDIALS objects, created in this order and freed in reverse. */
     SUNContext ctx;
     N_Vector y, ele, ewt, dky;
+    N_Vector y_last, y_prev;   /* exact delays: the state at the last stored step's end, and
+                                  at the one before's (have_*: set) */
+    int have_last, have_prev;
     SUNMatrix A;
     SUNLinearSolver LS;
     nm_sparse *sparse;         /* the Jacobian's pattern with KLU; NULL: dense */
@@ -561,6 +564,10 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
     r->dky = N_VClone(r->y);
     if ((st = sun_check(r, r->dky ? 0 : NM_SUN_NULL, "N_VClone")))
         return st;
+    r->y_last = N_VClone(r->y);
+    r->y_prev = N_VClone(r->y);
+    if ((st = sun_check(r, r->y_last && r->y_prev ? 0 : NM_SUN_NULL, "N_VClone")))
+        return st;
     if ((st = linear_solver(r, n)))
         return st;
     double *x0 = N_VGetArrayPointer(r->y);
@@ -575,6 +582,9 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
                             m->signals[i].where ? m->signals[i].where : "",
                             m->signals[i].where ? ")" : "", x0[i]);
     nm__delays_start(r->delays, &r->ev, x0, x0 + m->n_state);
+    N_VScale(1.0, r->y, r->y_last);
+    r->have_last = 1;
+    r->have_prev = 0;
 
     nm_method method = r->method;
     r->stats.method = method;
@@ -652,7 +662,10 @@ static nm_status control_reach(nm_run *r, int *redo)
 static nm_status take_back(nm_run *r, double *tret)
 {
     nm_status st;
-    *tret = nm__delays_drop_last(r->delays, N_VGetArrayPointer(r->y));
+    *tret = nm__delays_drop_last(r->delays);
+    N_VScale(1.0, r->y_prev, r->y);
+    N_VScale(1.0, r->y_prev, r->y_last);
+    r->have_prev = 0;
     r->t_step_prev = *tret;
     r->stats.taken_back++;
     if ((st = sun_check(r, nm__stepper_restart(r->stepper, *tret, r->y),
@@ -676,6 +689,10 @@ static void run_free(nm_run *r)
     free(r->jac_values);
     if (r->dky != NULL)
         N_VDestroy(r->dky);
+    if (r->y_last != NULL)
+        N_VDestroy(r->y_last);
+    if (r->y_prev != NULL)
+        N_VDestroy(r->y_prev);
     if (r->ewt != NULL)
         N_VDestroy(r->ewt);
     if (r->ele != NULL)
@@ -748,7 +765,8 @@ static nm_status record_step(nm_run *r, double t)
     double *c = nm__delays_new_step(r->delays, t, q, r->t_step_prev);
     if (c == NULL)
         return nm__fail(r->sim, NM_ERR_MEMORY, "out of memory for the delay history");
-    int n = r->model->n_state;
+    int n_read = 0;
+    const int *list = nm__delays_read_list(r->delays, &n_read);
     const double *d = N_VGetArrayPointer(r->dky);
     double fact = 1.0;
     for (int k = 0; k <= q && k <= 5; k++) {
@@ -757,9 +775,16 @@ static nm_status record_step(nm_run *r, double t)
         if ((st = sun_check(r, nm__stepper_dky(r->stepper, t, k, r->dky),
                             nm__stepper_call(r->stepper, "GetDky"))))
             return st;
-        for (int i = 0; i < n; i++)
-            c[(size_t)k * (size_t)n + (size_t)i] = d[i] / fact;
+        for (int j = 0; j < n_read; j++)
+            c[(size_t)k * (size_t)n_read + (size_t)j] = d[list[j]] / fact;
     }
+    /* The state where the step before ended, for take_back. */
+    N_Vector keep = r->y_prev;
+    r->y_prev = r->y_last;
+    r->y_last = keep;
+    N_VScale(1.0, r->y, r->y_last);
+    r->have_prev = r->have_last;
+    r->have_last = 1;
     r->t_step_prev = t;
     return NM_OK;
 }
@@ -804,7 +829,7 @@ static nm_status advance(nm_run *r, double tout)
         int redo = 0;
         if ((st = record_step(r, tret)) || (st = control_reach(r, &redo)))
             return st;
-        if (redo && (st = take_back(r, &tret)))
+        if (redo && r->have_prev && (st = take_back(r, &tret)))
             return st;
     }
     return sun_check(r, nm__stepper_dky(r->stepper, tout, 0, r->y),

@@ -86,6 +86,46 @@ static void window_is_bounded_by_the_longest_delay(void **state)
     nm_sim_destroy(sim);
 }
 
+/* Steps of every order 1..5 and of sizes from 1 us to 20 ms (the ring
+ * wraps, its arena is repacked larger), one taken back now and then: every
+ * lookup inside the window is the line x(t) = 2t - 1 that each step's
+ * polynomial holds. */
+static void steps_of_any_order_wrap_and_are_taken_back(void **state)
+{
+    (void)state;
+    nm_sim *sim = nm_sim_create(&line_model);
+    nm_delay_line *L = make_line(sim, NM_DELAY_EXACT, 0);
+    double x0 = -1.0, now = 0.0, t = 0.0, prev = 0.0;
+    nm_eval ev = {.p = sim->p, .experiment = -1, .delays = L};
+    nm__delays_start(L, &ev, &x0, NULL);
+    int n_read = 0;
+    assert_non_null(nm__delays_read_list(L, &n_read));
+    assert_int_equal(n_read, 1);
+    int looked = 0;
+    for (int k = 1; k <= 3000; k++) {
+        double h = (k / 100) % 2 ? 1e-6 * (1 + k % 7) : 0.02; /* bursts of tiny steps */
+        int q = 1 + k % 5;
+        double *c = nm__delays_new_step(L, t + h, q, prev);
+        assert_non_null(c);
+        c[0] = 2.0 * (t + h) - 1.0;
+        for (int j = 1; j <= q; j++)
+            c[j] = j == 1 ? 2.0 : 0.0;
+        if (k % 97 == 0) { /* taken back: the step before is the last again */
+            assert_near(nm__delays_drop_last(L), t, 0.0);
+            continue;
+        }
+        prev = t;
+        t += h;
+        for (double back = 0.0; t > 0.2 && back < 0.1; back += 0.0137, looked++) {
+            double s = t - back; /* T = 0.1 s: look up at t = s + 0.1 */
+            assert_near(nm_delayed(&ev, 0, s + 0.1, &now), 2.0 * s - 1.0, 1e-12);
+        }
+    }
+    assert_true(looked > 10000);
+    nm__delays_free(L);
+    nm_sim_destroy(sim);
+}
+
 static void lookup_reproduces_step_polynomials(void **state)
 {
     (void)state;
@@ -152,6 +192,7 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(window_is_bounded_by_the_longest_delay),
         cmocka_unit_test(lookup_reproduces_step_polynomials),
+        cmocka_unit_test(steps_of_any_order_wrap_and_are_taken_back),
         cmocka_unit_test(zero_delay_is_the_current_value),
         cmocka_unit_test(pade_filter_starts_at_rest),
     };
