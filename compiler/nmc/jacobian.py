@@ -8,8 +8,9 @@ the partial derivative, whose compound entries are temporaries too. A
 piecewise function is differentiated piecewise (the branch the value
 takes). A delayed value is history (exact delays keep every step within
 the shortest delay, so x(t - T) does not move with the current state),
-except where a delay is 0 at run time: then it is its quantity now, whose
-gradient is emitted under that condition. Stimuli and tables are functions
+except where a delay is 0 at run time, or an analysis at rest makes each
+delayed value its quantity now (KINSOL's Newton): then the quantity's
+gradient counts, emitted under that run-time condition (nm_delay_follows). Stimuli and tables are functions
 of time. The runtime takes differences where this does not hold (Padé
 delays).
 
@@ -151,14 +152,14 @@ class _Derivatives:
         raise _Unsupported(type(n).__name__)
 
     def _delayed(self, n) -> dict:
-        """A delayed value is history, except that of a delay of 0 (a
-        param may make it so), which is its quantity now."""
+        """A delayed value is history, except where it follows its quantity
+        (a delay of 0, which a param may make it; an analysis at rest)."""
         source = self.delays[n.index].source
         self.compute(source)
         g = self.grad[id(source)]
         if not g:
             return {}
-        now = self.temp(f"(nm_delay_time(ev, {n.index}) <= 0.0)", "w")
+        now = self.temp(f"nm_delay_follows(ev, {n.index})", "w")
         return {j: self._entry(f"({now} ? {d} : 0.0)") for j, d in g.items()}
 
     def ensure_let(self, name: str) -> None:

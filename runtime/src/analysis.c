@@ -52,6 +52,8 @@ typedef struct nm_point {
     double *pin;
     nm_sparse *sparse;         /* KINSOL's sparse Jacobian (kinsol_polish), else NULL */
     const double *uscale;      /* ... and the states' scales for its differences */
+    double *jac_values;        /* the model's derived Jacobian entries (NULL: differences) */
+    long *jac_slot, *diag_slot; /* with KLU, where each entry, each diagonal, is in the values */
 } nm_point;
 
 static void point_free(nm_point *pt)
@@ -176,13 +178,78 @@ static int kin_sparse_jacobian(N_Vector u, N_Vector fu, SUNMatrix J, void *data,
                                N_VGetArrayPointer(tmp1), SUNSparseMatrix_Data(J));
 }
 
+/* The residual's Jacobian from the model's derivatives: at rest each
+ * delayed value follows the state (nm_delay_follows), so the entries are
+ * the total derivative; a pinned state's row is its own unit row. */
+static int kin_derived_jacobian(N_Vector u, N_Vector fu, SUNMatrix J, void *data, N_Vector tmp1,
+                                N_Vector tmp2)
+{
+    (void)fu, (void)tmp1, (void)tmp2;
+    nm_point *pt = data;
+    const nm_model *m = pt->m;
+    double *x = N_VGetArrayPointer(u);
+    nm__delays_bind(pt->L, x);
+    if (m->jacobian(&pt->ev, 0.0, x, pt->jac_values) != 0)
+        return -1;
+    SUNMatZero(J);
+    double *values = NULL;
+    if (pt->sparse != NULL) {
+        nm__sparse_pattern(pt->sparse, SUNSparseMatrix_IndexPointers(J),
+                           SUNSparseMatrix_IndexValues(J));
+        values = SUNSparseMatrix_Data(J);
+    }
+    for (int k = 0; k < m->n_jac; k++) {
+        int row = m->jac_entry_row[k], col = m->jac_entry_col[k];
+        double v = pt->pinned[row] ? (double)(row == col) : pt->jac_values[k];
+        if (!isfinite(v))
+            return 1;
+        if (values != NULL)
+            values[pt->jac_slot[k]] = v;
+        else
+            SM_ELEMENT_D(J, row, col) = v;
+    }
+    /* a pinned row's diagonal, where the model has no entry */
+    for (int i = 0; i < m->n_state; i++)
+        if (pt->pinned[i] && values == NULL)
+            SM_ELEMENT_D(J, i, i) = 1.0;
+        else if (pt->pinned[i])
+            values[pt->diag_slot[i]] = 1.0;
+    return 0;
+}
+
 static void kin_quiet(int code, const char *module, const char *function, char *msg, void *data)
 {
     (void)code, (void)module, (void)function, (void)msg, (void)data;
 }
 
+/* Whether KINSOL takes the model's derivatives (1; their storage set up),
+ * differences (0: none were generated, --jacobian differences, or Padé
+ * states), or -1 when out of memory or a model's entries are wrong. */
+static int derived_jacobian(nm_point *pt)
+{
+    const nm_model *m = pt->m;
+    if (m->jacobian == NULL || pt->sim->jacobian == NM_JACOBIAN_DIFFERENCES || pt->n_aug > 0)
+        return 0;
+    if (nm__jacobian_entries_check(pt->sim) != NM_OK)
+        return -1;
+    pt->jac_values = malloc((size_t)(m->n_jac > 0 ? m->n_jac : 1) * sizeof *pt->jac_values);
+    if (pt->jac_values == NULL)
+        return -1;
+    if (pt->sparse == NULL)
+        return 1;
+    int n = m->n_state;
+    int *diag = malloc((size_t)(n > 0 ? n : 1) * sizeof *diag);
+    for (int i = 0; diag != NULL && i < n; i++)
+        diag[i] = i;
+    pt->jac_slot = nm__sparse_slots(pt->sparse, m->n_jac, m->jac_entry_row, m->jac_entry_col);
+    pt->diag_slot = diag ? nm__sparse_slots(pt->sparse, n, diag, diag) : NULL;
+    free(diag);
+    return pt->jac_slot != NULL && pt->diag_slot != NULL ? 1 : -1;
+}
+
 /* Polish x to rest with KINSOL (Newton, line search; dense, or KLU as the
- * solver's runs take it: --linsol); 0 on success. */
+ * solver's runs take it: --linsol; the model's derivatives where it has
+ * them, as the solver's runs); 0 on success. */
 static int kinsol_polish(nm_point *pt, double *x)
 {
     const nm_model *m = pt->m;
@@ -210,10 +277,13 @@ static int kinsol_polish(nm_point *pt, double *x)
             b[i] = 1.0 / state_scale(m, i);
         }
         pt->uscale = a;
-        if (KINInit(kin, kin_residual, u) == KIN_SUCCESS && KINSetUserData(kin, pt) == KIN_SUCCESS
+        int derived = derived_jacobian(pt);
+        if (derived >= 0 && KINInit(kin, kin_residual, u) == KIN_SUCCESS
+            && KINSetUserData(kin, pt) == KIN_SUCCESS
             && KINSetErrHandlerFn(kin, kin_quiet, NULL) == KIN_SUCCESS
             && KINSetLinearSolver(kin, LS, J) == KIN_SUCCESS
-            && (pt->sparse == NULL || KINSetJacFn(kin, kin_sparse_jacobian) == KIN_SUCCESS)
+            && (derived ? KINSetJacFn(kin, kin_derived_jacobian) == KIN_SUCCESS
+                        : pt->sparse == NULL || KINSetJacFn(kin, kin_sparse_jacobian) == KIN_SUCCESS)
             && KINSetFuncNormTol(kin, 0.01 * NM_REST_TOL) == KIN_SUCCESS
             && KINSetScaledStepTol(kin, 1e-15) == KIN_SUCCESS
             && KINSetNumMaxIters(kin, 500) == KIN_SUCCESS)
@@ -229,6 +299,11 @@ static int kinsol_polish(nm_point *pt, double *x)
     nm__sparse_free(pt->sparse);
     pt->sparse = NULL;
     pt->uscale = NULL;
+    free(pt->jac_values);
+    free(pt->jac_slot);
+    free(pt->diag_slot);
+    pt->jac_values = NULL;
+    pt->jac_slot = pt->diag_slot = NULL;
     return flag >= 0 ? 0 : -1;
 }
 

@@ -568,10 +568,12 @@ static double source_now(nm_delay_line *L, const nm_eval *ev, int i, double t, c
     return L->u[i];
 }
 
-double nm_delay_time(const nm_eval *ev, int i)
+int nm_delay_follows(const nm_eval *ev, int i)
 {
     const nm_delay_line *L = ev->delays;
-    return L != NULL && i >= 0 && i < L->nd ? L->T[i] : 0.0;
+    if (L == NULL || i < 0 || i >= L->nd)
+        return 1;
+    return L->steady ? L->frozen == NULL : L->T[i] <= 0.0;
 }
 
 double nm_delayed(const nm_eval *ev, int i, double t, const double *x)

@@ -89,3 +89,22 @@ def test_jacobian_flag_refuses_an_unknown_kind(sim):
     out = sim("he2001_single", "--jacobian", "symbolic")
     assert out.code == 2
     assert out.stderr.strip().endswith("--jacobian: expected auto or differences, got 'symbolic'")
+
+
+def _rest(sim, exe, *flags):
+    out = sim(exe, "equilibrium", *flags)
+    assert out.code == 0, out.stderr
+    rows = [line.split(",") for line in out.stdout.splitlines()[2:]]
+    return {name: float(value) for name, kind, value, _ in rows if kind == "state"}
+
+
+@pytest.mark.parametrize("exe", ["he2001_single", "he2001_pair", "stance", "pendulum_reflex"])
+def test_kinsol_with_the_derived_jacobian_finds_the_same_rest(sim, exe):
+    """KINSOL's Newton takes the derived Jacobian, whose delayed values
+    follow the state at rest (nm_delay_follows: the total derivative, each
+    delay's source included); it lands on the rest the differences find
+    (measured: the same to 1e-15 wherever a state is not 0)."""
+    derived, differences = _rest(sim, exe), _rest(sim, exe, "--jacobian", "differences")
+    assert derived.keys() == differences.keys()
+    for name, v in differences.items():
+        assert derived[name] == pytest.approx(v, rel=1e-9, abs=1e-12 * max(1.0, abs(v))), name

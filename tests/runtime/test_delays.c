@@ -126,6 +126,33 @@ static void steps_of_any_order_wrap_and_are_taken_back(void **state)
     nm_sim_destroy(sim);
 }
 
+/* The derived Jacobian goes through a delay exactly when its value is its
+ * quantity now: a delay of 0, or at rest with the delayed values following
+ * the state; a positive delay in a run, or frozen at rest, is history. */
+static void a_delay_follows_its_quantity_only_when_its_value_is_it(void **state)
+{
+    (void)state;
+    nm_sim *sim = nm_sim_create(&line_model);
+    nm_delay_line *L = make_line(sim, NM_DELAY_EXACT, 0); /* T = 0.1 s */
+    nm_eval ev = {.p = sim->p, .experiment = -1, .delays = L};
+    double frozen = 3.0;
+    assert_int_equal(nm_delay_follows(&ev, 0), 0);
+    nm__delays_steady(L, &frozen);
+    assert_int_equal(nm_delay_follows(&ev, 0), 0);
+    nm__delays_free(L);
+    L = make_line(sim, NM_DELAY_EXACT, 0);
+    ev.delays = L;
+    nm__delays_steady(L, NULL);
+    assert_int_equal(nm_delay_follows(&ev, 0), 1);
+    nm__delays_free(L);
+    assert_int_equal(nm_sim_set(sim, "T", 0.0), NM_OK);
+    L = make_line(sim, NM_DELAY_EXACT, 0);
+    ev.delays = L;
+    assert_int_equal(nm_delay_follows(&ev, 0), 1);
+    nm__delays_free(L);
+    nm_sim_destroy(sim);
+}
+
 static void lookup_reproduces_step_polynomials(void **state)
 {
     (void)state;
@@ -193,6 +220,7 @@ int main(void)
         cmocka_unit_test(window_is_bounded_by_the_longest_delay),
         cmocka_unit_test(lookup_reproduces_step_polynomials),
         cmocka_unit_test(steps_of_any_order_wrap_and_are_taken_back),
+        cmocka_unit_test(a_delay_follows_its_quantity_only_when_its_value_is_it),
         cmocka_unit_test(zero_delay_is_the_current_value),
         cmocka_unit_test(pade_filter_starts_at_rest),
     };

@@ -317,9 +317,10 @@ double nm_break_table(const nm_table *table, double t, double best);
  * Padé mode: the output of delay i's all-pass filter. T_i = 0 is x itself.
  */
 double nm_delayed(const nm_eval *ev, int i, double t, const double *x);
-/** Delay i's time T (s) in this run; 0 without delays. A delay of 0 is the
- * quantity's current value, so the derived Jacobian goes through it. */
-double nm_delay_time(const nm_eval *ev, int i);
+/** Whether delay i's value is its quantity's current value here: a delay of
+ * 0, or an analysis at rest whose delayed values follow the state (not
+ * frozen); then the derived Jacobian goes through it, else it is history. */
+int nm_delay_follows(const nm_eval *ev, int i);
 
 /** How delays are integrated. */
 typedef enum nm_delay_mode {
