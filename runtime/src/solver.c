@@ -1,7 +1,10 @@
 /*
- * nm_sim_run: CVODE (BDF, Newton, dense direct linear solver) over the
- * continuity segments between stimulus breakpoints, sampling by CVODE's own
- * interpolation, and a one-line diagnosis when the solver gives up.
+ * nm_sim_run: the time stepper (stepper.c: CVODE's BDF or ARKODE's
+ * ESDIRK; Newton with dense LU or KLU) over the continuity segments between
+ * stimulus breakpoints, sampling by the stepper's own interpolation, exact
+ * delays' steps past the shortest delay under control (control_reach), and
+ * a one-line diagnosis when the solver gives up. CVODE's names below stand
+ * for ARKODE's equivalents too.
  */
 #include <float.h>
 #include <limits.h>
@@ -604,8 +607,8 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
     }
     /* A step that lands on a jump of a derivative (a threshold: if E >= 1
      * then 8 else 0) must shrink until the jump's error fits atol: ~1e-10 s
-     * from the 5 ms a delay caps it at, more than CVODE's 7 error-test
-     * failures (a factor 10 each) allow. */
+     * from a step of a few ms, more than CVODE's 7 error-test failures (a
+     * factor 10 each) allow. */
     if ((st = sun_check(r, nm__stepper_setup(r->stepper, r, rtol, r->ewt, r->LS, r->A,
                                              NM_MAX_STEPS, NM_MAX_ERR_FAILS, on_cvode_error),
                         method == NM_METHOD_DIRK ? "ARKODE set-up" : "CVODE set-up")))

@@ -359,7 +359,7 @@ typedef enum nm_method {
 } nm_method;
 
 /** What the last run's solver did, summed over its restarts (at each
- * stimulus's corners CVODE starts again), as CVODE counts it. */
+ * stimulus's corners the stepper starts again), as CVODE or ARKODE counts it. */
 typedef struct nm_stats {
     long steps;              /* accepted steps */
     long rhs;                /* right-hand sides for the steps */
@@ -368,7 +368,7 @@ typedef struct nm_stats {
     long err_fails;          /* error-test failures */
     long conv_fails;         /* nonlinear convergence failures */
     long setups;             /* linear-solver setups (factorisations) */
-    long restarts;           /* CVODE re-initialised at a breakpoint */
+    long restarts;           /* the stepper started again at a breakpoint */
     double t_linear;         /* s of wall time in the linear solver (setups, solves) */
     double t_run;            /* s of wall time of the whole run */
     int sparse;              /* 1: KLU (then colours is the Jacobian's colours) */
