@@ -52,8 +52,7 @@ typedef struct nm_point {
     double *pin;
     nm_sparse *sparse;         /* KINSOL's sparse Jacobian (kinsol_polish), else NULL */
     const double *uscale;      /* ... and the states' scales for its differences */
-    double *jac_values;        /* the model's derived Jacobian entries (NULL: differences) */
-    long *jac_slot, *diag_slot; /* with KLU, where each entry, each diagonal, is in the values */
+    nm_derived derived;        /* KINSOL's derived Jacobian (values NULL: differences) */
 } nm_point;
 
 static void point_free(nm_point *pt)
@@ -120,10 +119,7 @@ static void point_hold_inputs(nm_point *pt, const double *x)
 /* f = x' at (0, x); x has n_state + n_aug entries. */
 static void point_rhs(nm_point *pt, const double *x, double *f)
 {
-    nm__delays_bind(pt->L, x);
-    pt->m->rhs(&pt->ev, 0.0, x, f);
-    if (pt->n_aug > 0)
-        nm__delays_pade_rhs(pt->L, &pt->ev, 0.0, x, f + pt->m->n_state);
+    nm__system_rhs(pt->m, pt->L, &pt->ev, 0.0, x, f);
 }
 
 static double residual_norm(nm_point *pt, const double *x, int *worst)
@@ -186,35 +182,9 @@ static int kin_derived_jacobian(N_Vector u, N_Vector fu, SUNMatrix J, void *data
 {
     (void)fu, (void)tmp1, (void)tmp2;
     nm_point *pt = data;
-    const nm_model *m = pt->m;
     double *x = N_VGetArrayPointer(u);
     nm__delays_bind(pt->L, x);
-    if (m->jacobian(&pt->ev, 0.0, x, pt->jac_values) != 0)
-        return -1;
-    SUNMatZero(J);
-    double *values = NULL;
-    if (pt->sparse != NULL) {
-        nm__sparse_pattern(pt->sparse, SUNSparseMatrix_IndexPointers(J),
-                           SUNSparseMatrix_IndexValues(J));
-        values = SUNSparseMatrix_Data(J);
-    }
-    for (int k = 0; k < m->n_jac; k++) {
-        int row = m->jac_entry_row[k], col = m->jac_entry_col[k];
-        double v = pt->pinned[row] ? (double)(row == col) : pt->jac_values[k];
-        if (!isfinite(v))
-            return 1;
-        if (values != NULL)
-            values[pt->jac_slot[k]] = v;
-        else
-            SM_ELEMENT_D(J, row, col) = v;
-    }
-    /* a pinned row's diagonal, where the model has no entry */
-    for (int i = 0; i < m->n_state; i++)
-        if (pt->pinned[i] && values == NULL)
-            SM_ELEMENT_D(J, i, i) = 1.0;
-        else if (pt->pinned[i])
-            values[pt->diag_slot[i]] = 1.0;
-    return 0;
+    return nm__derived_fill(&pt->derived, pt->m, &pt->ev, 0.0, x, pt->sparse, J, pt->pinned);
 }
 
 static void kin_quiet(int code, const char *module, const char *function, char *msg, void *data)
@@ -230,21 +200,7 @@ static int derived_jacobian(nm_point *pt)
     const nm_model *m = pt->m;
     if (m->jacobian == NULL || pt->sim->jacobian == NM_JACOBIAN_DIFFERENCES || pt->n_aug > 0)
         return 0;
-    if (nm__jacobian_entries_check(pt->sim) != NM_OK)
-        return -1;
-    pt->jac_values = malloc((size_t)(m->n_jac > 0 ? m->n_jac : 1) * sizeof *pt->jac_values);
-    if (pt->jac_values == NULL)
-        return -1;
-    if (pt->sparse == NULL)
-        return 1;
-    int n = m->n_state;
-    int *diag = malloc((size_t)(n > 0 ? n : 1) * sizeof *diag);
-    for (int i = 0; diag != NULL && i < n; i++)
-        diag[i] = i;
-    pt->jac_slot = nm__sparse_slots(pt->sparse, m->n_jac, m->jac_entry_row, m->jac_entry_col);
-    pt->diag_slot = diag ? nm__sparse_slots(pt->sparse, n, diag, diag) : NULL;
-    free(diag);
-    return pt->jac_slot != NULL && pt->diag_slot != NULL ? 1 : -1;
+    return nm__derived_open(pt->sim, pt->sparse, 1, &pt->derived) == NM_OK ? 1 : -1;
 }
 
 /* Polish x to rest with KINSOL (Newton, line search; dense, or KLU as the
@@ -299,11 +255,7 @@ static int kinsol_polish(nm_point *pt, double *x)
     nm__sparse_free(pt->sparse);
     pt->sparse = NULL;
     pt->uscale = NULL;
-    free(pt->jac_values);
-    free(pt->jac_slot);
-    free(pt->diag_slot);
-    pt->jac_values = NULL;
-    pt->jac_slot = pt->diag_slot = NULL;
+    nm__derived_close(&pt->derived);
     return flag >= 0 ? 0 : -1;
 }
 

@@ -484,11 +484,16 @@ double nm__delays_drop_last(nm_delay_line *L)
     return L->t_step[slot_of(L, L->count - 1)];
 }
 
+int nm__delays_extrapolated(const nm_delay_line *L)
+{
+    return L != NULL && L->mode == NM_DELAY_EXACT && L->t_extrapolated != -HUGE_VAL && L->count >= 2;
+}
+
 double nm__delays_extrapolation_error(nm_delay_line *L, const double *w, double *reach, int *order)
 {
-    double t_x = L != NULL && L->mode == NM_DELAY_EXACT ? L->t_extrapolated : -HUGE_VAL;
-    if (t_x == -HUGE_VAL || L->count < 2)
+    if (!nm__delays_extrapolated(L))
         return -1.0;
+    double t_x = L->t_extrapolated;
     L->t_extrapolated = -HUGE_VAL;
     int now = slot_of(L, L->count - 1), before = slot_of(L, L->count - 2);
     if (t_x > L->t_step[now]) /* reached by a longer attempt CVODE rejected */
@@ -634,6 +639,16 @@ void nm__delays_bind(nm_delay_line *L, const double *y)
         return;
     L->stamp++;
     L->z = y != NULL ? y + L->n : NULL;
+}
+
+int nm__system_rhs(const nm_model *m, nm_delay_line *L, const nm_eval *ev, double t,
+                   const double *y, double *dy)
+{
+    nm__delays_bind(L, y);
+    int rc = m->rhs(ev, t, y, dy);
+    if (nm__delays_n_aug(L) > 0)
+        nm__delays_pade_rhs(L, ev, t, y, dy + m->n_state);
+    return rc;
 }
 
 void nm__delays_pade_rhs(nm_delay_line *L, const nm_eval *ev, double t, const double *y,

@@ -3,12 +3,16 @@
  * state, from the model's derivatives or by central differences, with each
  * delayed value its history (the model started at its initial state), as
  * the solver sees them. For checking the compiler's derivatives and for
- * users who want the matrix.
+ * users who want the matrix. And the derived Jacobian written into a
+ * solver's matrix, which CVODE's runs and KINSOL's rests share.
  */
 #include <float.h>
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+
+#include <sunmatrix/sunmatrix_dense.h>
+#include <sunmatrix/sunmatrix_sparse.h>
 
 #include "nm_internal.h"
 
@@ -101,6 +105,73 @@ nm_status nm__jacobian_entries_check(nm_sim *sim)
                             "(%d, %d) is outside the model's %d states", m->jac_entry_row[k],
                             m->jac_entry_col[k], m->n_state);
     return NM_OK;
+}
+
+nm_status nm__derived_open(nm_sim *sim, const nm_sparse *S, int unit_rows, nm_derived *d)
+{
+    const nm_model *m = sim->model;
+    memset(d, 0, sizeof *d);
+    nm_status st = nm__jacobian_entries_check(sim);
+    if (st)
+        return st;
+    d->values = malloc((size_t)(m->n_jac > 0 ? m->n_jac : 1) * sizeof *d->values);
+    if (d->values == NULL)
+        return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    if (S == NULL)
+        return NM_OK;
+    d->slot = nm__sparse_slots(S, m->n_jac, m->jac_entry_row, m->jac_entry_col);
+    if (d->slot == NULL)
+        return nm__fail(sim, NM_ERR_SOLVER, "model error: a derived Jacobian entry is "
+                        "outside the Jacobian's pattern (or out of memory)");
+    if (!unit_rows)
+        return NM_OK;
+    int n = m->n_state;
+    int *diag = malloc((size_t)(n > 0 ? n : 1) * sizeof *diag);
+    for (int i = 0; diag != NULL && i < n; i++)
+        diag[i] = i;
+    d->diag = diag != NULL ? nm__sparse_slots(S, n, diag, diag) : NULL;
+    free(diag);
+    return d->diag != NULL ? NM_OK : nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+}
+
+void nm__derived_close(nm_derived *d)
+{
+    free(d->values);
+    free(d->slot);
+    free(d->diag);
+    memset(d, 0, sizeof *d);
+}
+
+int nm__derived_fill(const nm_derived *d, const nm_model *m, const nm_eval *ev, double t,
+                     const double *x, const nm_sparse *S, SUNMatrix J,
+                     const unsigned char *unit_rows)
+{
+    if (m->jacobian(ev, t, x, d->values) != 0)
+        return -1;
+    /* CVODE zeroes J before it asks (SUNMatZero_Sparse: the pattern with
+     * it), KINSOL need not: zero it, and lay the pattern down again. */
+    SUNMatZero(J);
+    double *values = NULL;
+    if (S != NULL) {
+        nm__sparse_pattern(S, SUNSparseMatrix_IndexPointers(J), SUNSparseMatrix_IndexValues(J));
+        values = SUNSparseMatrix_Data(J);
+    }
+    for (int k = 0; k < m->n_jac; k++) {
+        int row = m->jac_entry_row[k], col = m->jac_entry_col[k];
+        double v = unit_rows != NULL && unit_rows[row] ? (double)(row == col) : d->values[k];
+        if (!isfinite(v))
+            return 1;
+        if (values != NULL)
+            values[d->slot[k]] = v;
+        else
+            SM_ELEMENT_D(J, row, col) = v;
+    }
+    for (int i = 0; unit_rows != NULL && i < m->n_state; i++) /* where the model has no entry */
+        if (unit_rows[i] && values != NULL)
+            values[d->diag[i]] = 1.0;
+        else if (unit_rows[i])
+            SM_ELEMENT_D(J, i, i) = 1.0;
+    return 0;
 }
 
 nm_status nm_sim_jacobian(nm_sim *sim, const double *x, int derived, double *J)

@@ -70,6 +70,23 @@ int nm__sparse_jacobian(const nm_sparse *S, nm__rhs_fn f, void *data, double t, 
 /* The model's derived Jacobian entries all name its states (jacobian.c);
  * else NM_ERR_SOLVER with the first that does not. */
 nm_status nm__jacobian_entries_check(nm_sim *sim);
+/* The model's derived Jacobian as a solver's matrix (CVODE's, KINSOL's):
+ * its entries' storage and, with KLU (S), where each entry and (unit_rows)
+ * each diagonal is in the pattern's values. */
+typedef struct nm_derived {
+    double *values;
+    long *slot, *diag;
+} nm_derived;
+/* Checked entries and their storage; NM_ERR_* with the reason otherwise. */
+nm_status nm__derived_open(nm_sim *sim, const nm_sparse *S, int unit_rows, nm_derived *d);
+void nm__derived_close(nm_derived *d);
+/* J = the derived Jacobian at (t, x), dense or in S's pattern; a row i with
+ * unit_rows[i] (a pinned state; unit_rows may be NULL) is row i of the
+ * identity. -1 when the model's jacobian() failed, 1 (recoverable) when an
+ * entry is not finite, else 0. */
+int nm__derived_fill(const nm_derived *d, const nm_model *m, const nm_eval *ev, double t,
+                     const double *x, const nm_sparse *S, SUNMatrix J,
+                     const unsigned char *unit_rows);
 /* Where each of n_entry entries (rows[k], cols[k]) is in the pattern's
  * values; NULL: one is not in it (or no memory). The caller frees it. */
 long *nm__sparse_slots(const nm_sparse *S, int n_entry, const int *rows, const int *cols);
@@ -314,6 +331,9 @@ const int *nm__delays_read_list(const nm_delay_line *L, int *n_read);
  * lookup extrapolated. */
 double nm__delays_extrapolation_error(nm_delay_line *L, const double *w, double *reach,
                                       int *order);
+/* Whether a lookup since the last stored step extrapolated it (the error
+ * above is then defined). */
+int nm__delays_extrapolated(const nm_delay_line *L);
 /* Forget the last stored step (of at least two); returns when the one
  * before ended. */
 double nm__delays_drop_last(nm_delay_line *L);
@@ -340,6 +360,11 @@ int nm__delays_count(const nm_delay_line *L);
 /* Before each evaluation at a new (t, y): y is the full solver state. */
 void nm__delays_bind(nm_delay_line *L, const double *y);
 /* Padé filter derivatives dz (after the model's own rhs at the same t, y). */
+/* The system the solver integrates at (t, y): the model's derivatives and,
+ * in Padé mode, the filters' (after binding y to the delay line); the
+ * model's rhs() status. */
+int nm__system_rhs(const nm_model *m, nm_delay_line *L, const nm_eval *ev, double t,
+                   const double *y, double *dy);
 void nm__delays_pade_rhs(nm_delay_line *L, const nm_eval *ev, double t, const double *y,
                          double *dz);
 /* The next breakpoint after t: the model's stimuli and, in exact mode, sums

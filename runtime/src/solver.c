@@ -57,13 +57,12 @@ typedef struct nm_run {
     SUNContext ctx;
     N_Vector y, ele, ewt, dky;
     N_Vector y_last, y_prev;   /* exact delays: the state at the last stored step's end, and
-                                  at the one before's (have_*: set) */
-    int have_last, have_prev;
+                                  at the one before's (have_prev: set) */
+    int have_prev;
     SUNMatrix A;
     SUNLinearSolver LS;
     nm_sparse *sparse;         /* the Jacobian's pattern with KLU; NULL: dense */
-    double *jac_values;        /* the model's derived Jacobian entries; NULL: differences */
-    long *jac_slot;            /* with KLU, where each entry is in the pattern's values */
+    nm_derived derived;        /* the model's derived Jacobian (values NULL: differences) */
     nm_stepper *stepper;       /* CVODE BDF or ARKODE ESDIRK (stepper.c) */
     nm_stats stats;            /* the stepper's counters are filled in at the end (count_work) */
     double t_start;            /* wall clock at the run's start */
@@ -151,6 +150,13 @@ static nm_status sun_check(nm_run *r, int retval, const char *function)
     }
     return nm__fail(r->sim, retval == CV_MEM_FAIL ? NM_ERR_MEMORY : NM_ERR_SOLVER,
                     "%s failed: %s", function, reason);
+}
+
+/* sun_check of a stepper call, which is named (CVode... or ARKStep...) only
+ * when it failed: these calls are on every step. */
+static nm_status step_check(nm_run *r, int retval, const char *op)
+{
+    return retval >= 0 ? NM_OK : sun_check(r, retval, nm__stepper_call(r->stepper, op));
 }
 
 /* CVODE's messages go here instead of stderr; warnings (t + h == t) are dropped. */
@@ -303,12 +309,9 @@ static int rhs_arrays(double t, double *x, double *dx, void *data)
     nm_run *r = data;
     if (r->sim->stop != NULL && *r->sim->stop != 0)
         return -1;
-    nm__delays_bind(r->delays, x);
-    int rc = r->model->rhs(&r->ev, t, x, dx);
+    int rc = nm__system_rhs(r->model, r->delays, &r->ev, t, x, dx);
     if (rc != 0)
         return rc;
-    if (r->n_solve > r->model->n_state)
-        nm__delays_pade_rhs(r->delays, &r->ev, t, x, dx + r->model->n_state);
     for (int i = 0; i < r->n_solve; i++)
         if (!isfinite(dx[i]))
             return 1;
@@ -339,9 +342,9 @@ static int sparse_jacobian(sunrealtype t, N_Vector y, N_Vector fy, SUNMatrix J, 
                                SUNSparseMatrix_Data(J));
 }
 
-/* The Jacobian from the model's derivatives (nm_model.jacobian), into the
- * dense or the sparse matrix; a non-finite entry fails the step
- * recoverably, as a non-finite derivative does. */
+/* The Jacobian from the model's derivatives (nm__derived_fill); a
+ * non-finite entry fails the step recoverably, as a non-finite derivative
+ * does. */
 static int analytic_jacobian(sunrealtype t, N_Vector y, N_Vector fy, SUNMatrix J, void *data,
                              N_Vector tmp1, N_Vector tmp2, N_Vector tmp3)
 {
@@ -350,26 +353,10 @@ static int analytic_jacobian(sunrealtype t, N_Vector y, N_Vector fy, SUNMatrix J
     (void)tmp2;
     (void)tmp3;
     nm_run *r = data;
-    const nm_model *m = r->model;
     if (r->sim->stop != NULL && *r->sim->stop != 0)
         return -1;
-    double *x = N_VGetArrayPointer(y), *J_k = r->jac_values;
-    if (m->jacobian(&r->ev, t, x, J_k) != 0)
-        return -1;
-    for (int k = 0; k < m->n_jac; k++)
-        if (!isfinite(J_k[k]))
-            return 1;
-    if (r->sparse != NULL) {
-        /* CVODE zeroes J before each call, its pattern with it (SUNMatZero_Sparse) */
-        nm__sparse_pattern(r->sparse, SUNSparseMatrix_IndexPointers(J), SUNSparseMatrix_IndexValues(J));
-        double *values = SUNSparseMatrix_Data(J);
-        for (int k = 0; k < m->n_jac; k++)
-            values[r->jac_slot[k]] = J_k[k];
-    } else {
-        for (int k = 0; k < m->n_jac; k++)
-            SM_ELEMENT_D(J, m->jac_entry_row[k], m->jac_entry_col[k]) = J_k[k];
-    }
-    return 0;
+    return nm__derived_fill(&r->derived, r->model, &r->ev, t, N_VGetArrayPointer(y), r->sparse, J,
+                            NULL);
 }
 
 /* Whether this run can take the model's derived Jacobian: one was
@@ -384,22 +371,11 @@ static int analytic_wanted(const nm_run *r)
 
 static nm_status use_analytic_jacobian(nm_run *r)
 {
-    const nm_model *m = r->model;
-    r->jac_values = malloc((size_t)(m->n_jac > 0 ? m->n_jac : 1) * sizeof *r->jac_values);
-    if (r->jac_values == NULL)
-        return nm__fail(r->sim, NM_ERR_MEMORY, "out of memory");
-    nm_status st = nm__jacobian_entries_check(r->sim);
+    nm_status st = nm__derived_open(r->sim, r->sparse, 0, &r->derived);
     if (st)
         return st;
-    if (r->sparse != NULL) {
-        r->jac_slot = nm__sparse_slots(r->sparse, m->n_jac, m->jac_entry_row, m->jac_entry_col);
-        if (r->jac_slot == NULL)
-            return nm__fail(r->sim, NM_ERR_SOLVER, "model error: a derived Jacobian entry is "
-                            "outside the Jacobian's pattern (or out of memory)");
-    }
     r->stats.analytic = 1;
-    return sun_check(r, nm__stepper_jac_fn(r->stepper, analytic_jacobian),
-                     nm__stepper_call(r->stepper, "SetJacFn"));
+    return step_check(r, nm__stepper_jac_fn(r->stepper, analytic_jacobian), "SetJacFn");
 }
 
 /* A linear solver that times the one it wraps, for nm_stats.t_linear. */
@@ -535,15 +511,14 @@ static nm_status linear_solver(nm_run *r, sunindextype n)
 static nm_status set_stop_time(nm_run *r, double t)
 {
     r->t_stop = t;
-    return sun_check(r, nm__stepper_stop_time(r->stepper, t), nm__stepper_call(r->stepper, "SetStopTime"));
+    return step_check(r, nm__stepper_stop_time(r->stepper, t), "SetStopTime");
 }
 
 /* The user's longest step, or the one the delays' extrapolation allows. */
 static nm_status set_max_step(nm_run *r)
 {
     double h = fmin(r->sim->max_step, r->t_min_delay + r->reach);
-    return isfinite(h) ? sun_check(r, nm__stepper_max_step(r->stepper, h),
-                                   nm__stepper_call(r->stepper, "SetMaxStep"))
+    return isfinite(h) ? step_check(r, nm__stepper_max_step(r->stepper, h), "SetMaxStep")
                        : NM_OK;
 }
 
@@ -586,7 +561,6 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
                             m->signals[i].where ? ")" : "", x0[i]);
     nm__delays_start(r->delays, &r->ev, x0, x0 + m->n_state);
     N_VScale(1.0, r->y, r->y_last);
-    r->have_last = 1;
     r->have_prev = 0;
 
     nm_method method = r->method;
@@ -617,8 +591,7 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
         if ((st = use_analytic_jacobian(r)))
             return st;
     } else if (r->sparse != NULL &&
-               (st = sun_check(r, nm__stepper_jac_fn(r->stepper, sparse_jacobian),
-                               nm__stepper_call(r->stepper, "SetJacFn")))) {
+               (st = step_check(r, nm__stepper_jac_fn(r->stepper, sparse_jacobian), "SetJacFn"))) {
         return st;
     }
     /* Exact delays: CVODE's step grows at most 10x a step, so the first
@@ -643,8 +616,9 @@ static nm_status control_reach(nm_run *r, int *redo)
     double reach = 0.0;
     int q = 0;
     nm_status st;
-    if ((st = sun_check(r, nm__stepper_err_weights(r->stepper, r->ele),
-                        nm__stepper_call(r->stepper, "GetErrWeights"))))
+    if (!nm__delays_extrapolated(r->delays)) /* the step was within the shortest delay */
+        return NM_OK;
+    if ((st = step_check(r, nm__stepper_err_weights(r->stepper, r->ele), "GetErrWeights")))
         return st;
     double e = nm__delays_extrapolation_error(r->delays, N_VGetArrayPointer(r->ele), &reach, &q);
     if (e < 0.0)
@@ -671,8 +645,7 @@ static nm_status take_back(nm_run *r, double *tret)
     r->have_prev = 0;
     r->t_step_prev = *tret;
     r->stats.taken_back++;
-    if ((st = sun_check(r, nm__stepper_restart(r->stepper, *tret, r->y),
-                        nm__stepper_call(r->stepper, "ReInit"))))
+    if ((st = step_check(r, nm__stepper_restart(r->stepper, *tret, r->y), "ReInit")))
         return st;
     return set_stop_time(r, r->t_stop);
 }
@@ -688,8 +661,7 @@ static void run_free(nm_run *r)
     if (r->A != NULL)
         SUNMatDestroy(r->A);
     nm__sparse_free(r->sparse);
-    free(r->jac_slot);
-    free(r->jac_values);
+    nm__derived_close(&r->derived);
     if (r->dky != NULL)
         N_VDestroy(r->dky);
     if (r->y_last != NULL)
@@ -762,8 +734,7 @@ static nm_status record_step(nm_run *r, double t)
 {
     int q = 0;
     nm_status st;
-    if ((st = sun_check(r, nm__stepper_order(r->stepper, &q),
-                        nm__stepper_call(r->stepper, "GetLastOrder"))))
+    if ((st = step_check(r, nm__stepper_order(r->stepper, &q), "GetLastOrder")))
         return st;
     double *c = nm__delays_new_step(r->delays, t, q, r->t_step_prev);
     if (c == NULL)
@@ -775,8 +746,7 @@ static nm_status record_step(nm_run *r, double t)
     for (int k = 0; k <= q && k <= 5; k++) {
         if (k > 0)
             fact *= k;
-        if ((st = sun_check(r, nm__stepper_dky(r->stepper, t, k, r->dky),
-                            nm__stepper_call(r->stepper, "GetDky"))))
+        if ((st = step_check(r, nm__stepper_dky(r->stepper, t, k, r->dky), "GetDky")))
             return st;
         for (int j = 0; j < n_read; j++)
             c[(size_t)k * (size_t)n_read + (size_t)j] = d[list[j]] / fact;
@@ -786,8 +756,7 @@ static nm_status record_step(nm_run *r, double t)
     r->y_prev = r->y_last;
     r->y_last = keep;
     N_VScale(1.0, r->y, r->y_last);
-    r->have_prev = r->have_last;
-    r->have_last = 1;
+    r->have_prev = 1;
     r->t_step_prev = t;
     return NM_OK;
 }
@@ -814,20 +783,19 @@ static nm_status advance(nm_run *r, double tout)
     double tret;
     r->t_fail_hint = tout;
     if (!r->record_steps)
-        return solver_status(r, sun_check(r, nm__stepper_evolve(r->stepper, tout, r->y, &tret, 0),
-                                          nm__stepper_call(r->stepper, "Evolve")));
+        return solver_status(r, step_check(r, nm__stepper_evolve(r->stepper, tout, r->y, &tret, 0),
+                                           "Evolve"));
     nm_status st;
-    if ((st = sun_check(r, nm__stepper_time(r->stepper, &tret),
-                        nm__stepper_call(r->stepper, "GetCurrentTime"))))
+    if ((st = step_check(r, nm__stepper_time(r->stepper, &tret), "GetCurrentTime")))
         return st;
     for (long steps = 0; tret < tout; steps++) { /* a signal: the right-hand side fails the step */
         if (steps == NM_MAX_STEPS) { /* CV_NORMAL's limit, one step at a time */
             nm__format(r->cvode_msg, sizeof r->cvode_msg, "At t = %g, mxstep steps taken "
                        "before reaching tout.", tret);
-            return sun_check(r, CV_TOO_MUCH_WORK, nm__stepper_call(r->stepper, "Evolve"));
+            return step_check(r, CV_TOO_MUCH_WORK, "Evolve");
         }
-        if ((st = solver_status(r, sun_check(r, nm__stepper_evolve(r->stepper, tout, r->y, &tret, 1),
-                                             nm__stepper_call(r->stepper, "Evolve")))))
+        if ((st = solver_status(r, step_check(r, nm__stepper_evolve(r->stepper, tout, r->y, &tret, 1),
+                                              "Evolve"))))
             return st;
         int redo = 0;
         if ((st = record_step(r, tret)) || (st = control_reach(r, &redo)))
@@ -835,8 +803,7 @@ static nm_status advance(nm_run *r, double tout)
         if (redo && r->have_prev && (st = take_back(r, &tret)))
             return st;
     }
-    return sun_check(r, nm__stepper_dky(r->stepper, tout, 0, r->y),
-                     nm__stepper_call(r->stepper, "GetDky"));
+    return step_check(r, nm__stepper_dky(r->stepper, tout, 0, r->y), "GetDky");
 }
 
 static nm_status emit_row(nm_run *r, const nm_sink *sink, double t_row, double t_eval)
@@ -977,8 +944,7 @@ static nm_status integrate(nm_run *r, const nm_sink *sink, double t_end, double 
                 return st;
             if (has_solver && (!kink || live_now)) {
                 r->stats.restarts++;
-                if ((st = sun_check(r, nm__stepper_restart(r->stepper, b, r->y),
-                                    nm__stepper_call(r->stepper, "ReInit"))))
+                if ((st = step_check(r, nm__stepper_restart(r->stepper, b, r->y), "ReInit")))
                     return st;
             }
             fresh = 1;
@@ -1009,8 +975,8 @@ static nm_status integrate(nm_run *r, const nm_sink *sink, double t_end, double 
          * stop at the first sample CVODE has not passed. */
         if (r->live != NULL && !r->live_waiting && r->live->poll(r->live->ctx, ts)) {
             double tn = ts;
-            if (has_solver && (st = sun_check(r, nm__stepper_time(r->stepper, &tn),
-                                              nm__stepper_call(r->stepper, "GetCurrentTime"))))
+            if (has_solver
+                && (st = step_check(r, nm__stepper_time(r->stepper, &tn), "GetCurrentTime")))
                 return st;
             double k_stop = (double)(k + 1);
             if (r->record_steps && k_stop * sample < tn)

@@ -12,7 +12,6 @@
 #include <arkode/arkode_arkstep.h>
 #include <cvode/cvode.h>
 #include <cvode/cvode_ls.h>
-#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -47,13 +46,22 @@ static int is_dirk(const nm_stepper *s)
 
 const char *nm__stepper_call(const nm_stepper *s, const char *op)
 {
-    static char name[64];
-    if (strcmp(op, "Evolve") == 0)
-        return is_dirk(s) ? "ARKStepEvolve" : "CVode";
-    if (is_dirk(s) && strcmp(op, "ReInit") == 0)
-        return "ARKStepReset";
-    snprintf(name, sizeof name, "%s%s", is_dirk(s) ? "ARKStep" : "CVode", op);
-    return name;
+    /* Literals, not a formatted buffer: runs go on in threads (optimise). */
+    static const char *const names[][3] = {
+        {"Evolve", "CVode", "ARKStepEvolve"},
+        {"ReInit", "CVodeReInit", "ARKStepReset"},
+        {"SetJacFn", "CVodeSetJacFn", "ARKStepSetJacFn"},
+        {"SetStopTime", "CVodeSetStopTime", "ARKStepSetStopTime"},
+        {"SetMaxStep", "CVodeSetMaxStep", "ARKStepSetMaxStep"},
+        {"GetErrWeights", "CVodeGetErrWeights", "ARKStepGetErrWeights"},
+        {"GetLastOrder", "CVodeGetLastOrder", "ARKStepGetLastOrder"},
+        {"GetDky", "CVodeGetDky", "ARKStepGetDky"},
+        {"GetCurrentTime", "CVodeGetCurrentTime", "ARKStepGetCurrentTime"},
+    };
+    for (size_t i = 0; i < sizeof names / sizeof names[0]; i++)
+        if (strcmp(op, names[i][0]) == 0)
+            return names[i][is_dirk(s) ? 2 : 1];
+    return op;
 }
 
 const char *nm__ark_flag_name(int flag)

@@ -71,13 +71,8 @@ nm_status nm_sim_system_rhs(nm_sim *sim, double t, const double *y, double *dy)
     nm_stim_check check;
     nm_delay_line *L;
     nm_status st = system_open(sim, t, &ev, &check, &L);
-    if (st == NM_OK) {
-        nm__delays_bind(L, y);
-        if (m->rhs(&ev, t, y, dy) != 0)
-            st = nm__fail(sim, NM_ERR_SOLVER, "the right-hand side failed at t = %g s", t);
-        else if (nm__delays_n_aug(L) > 0)
-            nm__delays_pade_rhs(L, &ev, t, y, dy + m->n_state);
-    }
+    if (st == NM_OK && nm__system_rhs(m, L, &ev, t, y, dy) != 0)
+        st = nm__fail(sim, NM_ERR_SOLVER, "the right-hand side failed at t = %g s", t);
     nm__delays_free(L);
     return st;
 }

@@ -47,7 +47,7 @@ def test_noise_held_1_ms_takes_esdirk_with_a_sixth_of_the_steps(pair):
 def test_smooth_runs_keep_bdf(model, experiment):
     """Few breakpoints (the ramp's corners, the delays' shifts): BDF, which
     needs fewer right-hand sides there (ESDIRK takes 12 a step; on the
-    stance model it is 700x slower)."""
+    stance model it is 60-690x slower)."""
     sim = Simulator(REPO / "models" / model, experiment=experiment)
     sim.run(t_end=0.6)
     assert sim.stats()["method"] == BDF

@@ -41,7 +41,7 @@ import scipy
 from scipy.integrate import solve_ivp
 
 from nmc.simulator import Simulator
-from report import describe, options, write_section  # tools/bench/report.py
+from report import describe, options, preamble, write_section  # tools/bench/report.py
 
 REPO = Path(__file__).resolve().parents[2]
 MODELS = Path(__file__).resolve().parent / "models"
@@ -313,10 +313,8 @@ def main() -> None:
     m = describe(REPO)
     text = "\n".join([
         BEGIN, "",
-        f"Measured {m['date']} by `tools/bench/peers.py` (best of {a.repeats}, the tools "
-        f"interleaved).", "",
-        f"**Machine.** {m['nproc']} CPUs, {m['cpu']}; {m['os']}; {m['cc']}. **nm** {m['nm']}; "
-        f"SciPy {scipy.__version__}, NumPy {np.__version__}; Myokit {myokit_version()}.", "",
+        *preamble(m, "tools/bench/peers.py", f"best of {a.repeats}, the tools interleaved",
+                  f"SciPy {scipy.__version__}, NumPy {np.__version__}; Myokit {myokit_version()}"),
         "Matched accuracy: each tool's fastest run (over rtol 1e-3 to 1e-10) whose largest "
         "relative error at the end is at or below the target; in brackets SciPy's time over "
         "nm's. `-`: no run reached it.", "",

@@ -78,6 +78,14 @@ def describe(src: Path) -> dict:
                 date=datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"))
 
 
+def preamble(m: dict, script: str, how: str, versions: str = "") -> list:
+    """The lines a generated section starts with: when and how it was
+    measured, and on what (m from describe; versions: peers' versions)."""
+    return [f"Measured {m['date']} by `{script}` ({how}).", "",
+            f"**Machine.** {m['nproc']} CPUs, {m['cpu']}; {m['os']}; {m['cc']}. **nm** {m['nm']}"
+            f"{'; ' + versions if versions else ''}.", ""]
+
+
 def write_section(path: Path, begin: str, end: str, text: str, heading: str) -> None:
     """Replace the part of path between the markers begin and end (text
     holds them) by text, or append it under heading when path has none."""
