@@ -3,7 +3,8 @@
 # Compiles a .nm model with nmc at build time (regenerated when the model,
 # a file it may use (the standard library, the .nm files beside it) or the
 # compiler changes) and links the generated C into the simulator
-# executable <target>, placed in ${CMAKE_BINARY_DIR}/models/. The generated C
+# executable <target>, placed in ${CMAKE_BINARY_DIR}/models/; the model's
+# LCM type (<target>.lcm, for lcm-gen) is written beside the C. The generated C
 # must compile warning-free, so it is built with -Wall -Wextra -Werror.
 file(GLOB NM_COMPILER_SOURCES CONFIGURE_DEPENDS
      ${CMAKE_SOURCE_DIR}/compiler/nmc/*.py
@@ -18,6 +19,7 @@ function(nm_add_model target nm_file)
   file(GLOB neighbours CONFIGURE_DEPENDS ${model_dir}/*.nm)
   add_custom_command(
     OUTPUT ${c_file}
+    BYPRODUCTS ${CMAKE_CURRENT_BINARY_DIR}/${target}.lcm
     COMMAND ${CMAKE_COMMAND} -E env PYTHONPATH=${CMAKE_SOURCE_DIR}/compiler
             ${Python3_EXECUTABLE} -m nmc compile ${model} -o ${c_file}
     DEPENDS ${model} ${neighbours} ${NM_COMPILER_SOURCES}

@@ -14,6 +14,7 @@ from . import __version__
 from .build import DriverError, build, cached
 from .diagnostics import NmErrors, render
 from .evaluate import NotConstantError, evaluate
+from .lcmtype import lcm_type
 from .pipeline import compile_to_c, front_end
 from .sources import SourceError, read_text
 
@@ -99,6 +100,13 @@ def delay_audit(ir) -> str:
     return "\n".join(lines)
 
 
+def _write(target: Path, text: str) -> None:
+    try:
+        target.write_text(text)
+    except OSError as e:
+        raise DriverError(f"cannot write '{target}': {e.strerror}") from None
+
+
 def cmd_compile(args) -> int:
     ir, c = _compile(args.file)
     out = Path(args.output)
@@ -107,9 +115,11 @@ def cmd_compile(args) -> int:
         raise DriverError(f"cannot write '{target}': '{target.parent}' is not a directory")
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
-        target.write_text(c)
     except OSError as e:
         raise DriverError(f"cannot write '{target}': {e.strerror}") from None
+    _write(target, c)
+    # the model's LCM type beside it, for lcm-gen (decoders in any language)
+    _write(target.with_suffix(".lcm"), lcm_type(ir).source())
     print(target)
     return 0
 
@@ -118,6 +128,8 @@ def cmd_build(args) -> int:
     ir, c = _compile(args.file)
     exe = Path(args.output) if args.output else Path(ir.name + (".so" if args.shared else ""))
     build(c, exe, args.shared)
+    stem = exe.name[:-3] if exe.name.endswith(".so") else exe.name
+    _write(exe.with_name(stem + ".lcm"), lcm_type(ir).source())
     print(exe)
     return 0
 
@@ -144,11 +156,11 @@ def main(argv=None) -> int:
     s.set_defaults(func=cmd_check)
     s = sub.add_parser("compile", help="write the model's C source")
     s.add_argument("file")
-    s.add_argument("-o", "--output", default=".", help="directory for MODEL.c, or a file name ending in .c")
+    s.add_argument("-o", "--output", default=".", help="directory for MODEL.c (and its LCM type MODEL.lcm), or a file name ending in .c")
     s.set_defaults(func=cmd_compile)
     s = sub.add_parser("build", help="compile and link the model's simulator")
     s.add_argument("file")
-    s.add_argument("-o", "--output", help="executable (default: the model's name)")
+    s.add_argument("-o", "--output", help="executable (default: the model's name); its LCM type goes beside it, NAME.lcm")
     s.add_argument("--shared", action="store_true",
                    help="a shared library for the Python API (nmc.simulator) instead")
     s.set_defaults(func=cmd_build)

@@ -18,6 +18,7 @@ from .builtins import BUILTINS, STATIC_ARGS
 from .ast import TableRef, walk
 from .ir import IRModel, Quantity
 from .jacobian import jacobian
+from .lcmtype import lcm_type
 from .shapes import EACH, is_reduction, uses
 from .units import DIM_NAMES, PREFIXABLE, PREFIXES, SYMBOLS
 
@@ -118,15 +119,7 @@ class Emitter:
         return "NM_SIGNAL_OUTPUT" if q.output else _KIND[q.kind]
 
     def signal_indices(self, names) -> list:
-        """The runtime's signal indices of names: an array's name gives
-        each of its elements, pool[3].x one."""
-        out = []
-        for n in names:
-            base, k = ast.split_element(n)
-            q = self.signal_q[base]
-            out += [q.signal + k * q.stride] if k is not None else \
-                [q.signal + j * q.stride for j in range(q.size or 1)]
-        return out
+        return self.ir.signal_indices(names)
 
     def param_index(self, name: str) -> int:
         return self.param_q[name].offset
@@ -348,7 +341,7 @@ def emit_c(ir: IRModel) -> str:
     c = Emitter(ir)
     return _ENV.get_template("model.c.j2").render(
         m=ir, c=c, file_name=Path(ir.file).name, version=__version__,
-        units=units, prefixes=prefixes, dim_names=dim_names, **_statements(ir, c))
+        units=units, prefixes=prefixes, dim_names=dim_names, lcm=lcm_type(ir), **_statements(ir, c))
 
 
 # Lets (doubles) above which the generated functions keep them on the heap:

@@ -120,6 +120,18 @@ class IRModel:
         """The runtime's delays: one per element of an array's."""
         return self.sizes(self.delays)
 
+    def signal_indices(self, names) -> list:
+        """The runtime's signal indices of names: an array's name gives
+        each of its elements, pool[3].x one."""
+        by_name = {q.name: q for q in self.signals}
+        out = []
+        for n in names:
+            base, k = ast.split_element(n)
+            q = by_name[base]
+            out += [q.signal + k * q.stride] if k is not None else \
+                [q.signal + j * q.stride for j in range(q.size or 1)]
+        return out
+
     @property
     def signals(self) -> list:
         """States, inputs, lets (not the internal ones): the order of nm_model.signals."""

@@ -16,6 +16,7 @@
 #define NM_NM_H
 
 #include <stddef.h>
+#include <stdint.h>
 #include <stdio.h>
 
 #ifdef __cplusplus
@@ -198,10 +199,17 @@ typedef struct nm_jac_row {
     const int *stride;       /* NULL: all 0 */
 } nm_jac_row;
 
+/** A field of the model's own LCM type (nm_model.lcm_type) after its utime
+ * and t: signal first, or (count > 0) the array of signals first + k *
+ * stride, k < count. */
+typedef struct nm_lcm_field {
+    int first, count, stride;
+} nm_lcm_field;
+
 /** The layout of nm_model (and of the generated code that fills it): a model
  * is run only by a runtime of the same version. Raised with any change to
  * nm_model or to what generated code may call. */
-#define NM_ABI_VERSION 7
+#define NM_ABI_VERSION 8
 
 /** The model, filled in by generated code. Signals: states, inputs, lets, outputs. */
 typedef struct nm_model {
@@ -278,6 +286,15 @@ typedef struct nm_model {
     void (*sample_periods)(const double *p, double *T);
     /** next[i]: the value sampled state i takes at a sample time t, from (t, x). */
     void (*sample_next)(const nm_eval *ev, double t, const double *x, double *next);
+
+    /* The model's own LCM type, written by nmc as lcm-gen input (MODEL.lcm):
+     * int64_t utime, double t, then the fields, each a double or a fixed
+     * array of doubles. The LCM sink publishes it on <frame channel>.named
+     * next to nm.frame_t (NULL: it does not). */
+    const char *lcm_type;        /* "nm_MODEL.frame_t" */
+    uint64_t lcm_fingerprint;    /* lcm-gen's fingerprint of the type */
+    int n_lcm_field;
+    const nm_lcm_field *lcm_fields;
 } nm_model;
 
 /* ----------------------------------------------- stimuli (for generated code) */

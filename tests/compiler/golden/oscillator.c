@@ -232,6 +232,15 @@ static const nm_dim_name dim_names[] = {
     { {0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0}, "s*A", "charge" },
 };
 
+/* The fields of the model's own LCM type after utime and t (nmc writes the
+ * type's lcm-gen input next to this file). */
+static const nm_lcm_field lcm_fields[] = {
+    { 0, 0, 0 },
+    { 1, 0, 0 },
+    { 2, 0, 0 },
+    { 5, 0, 0 },
+};
+
 const nm_model NM_MODEL = {
     .abi = NM_ABI_VERSION,
     .name = "oscillator",
@@ -267,6 +276,10 @@ const nm_model NM_MODEL = {
     .jacobian = jacobian,
     .signals_at = signals_at,
     .next_break = next_break,
+    .lcm_type = "nm_oscillator.frame_t",
+    .lcm_fingerprint = UINT64_C(0xc6651d16170b576a),
+    .n_lcm_field = 4,
+    .lcm_fields = lcm_fields,
 };
 
 #ifndef NM_NO_MAIN /* a program that embeds the model (nm_sim_* on NM_MODEL) defines it */
