@@ -36,15 +36,19 @@ def bits(x):
     return struct.pack(">d", x)
 
 
-@pytest.fixture(scope="module")
-def logged(nmc_build, tmp_path_factory):
-    """(the .lcm beside the simulator, the log, the CSV) of one run of experiment one."""
+@pytest.fixture(scope="module", params=["--lcm-log", "--lcm"])
+def logged(request, nmc_build, tmp_path_factory):
+    """(the .lcm beside the simulator, the log, the CSV, live?) of one run of
+    experiment one, logged by the simulator (--lcm-log) or published live
+    through LCM's file provider (--lcm file://)."""
     exe = nmc_build(MODEL)
     out = tmp_path_factory.mktemp("named")
     log, csv = out / "run.lcmlog", out / "run.csv"
-    r = run_sim(exe, "--experiment", "one", "--lcm-log", log, "--out", csv)
+    live = request.param == "--lcm"
+    r = run_sim(exe, "--experiment", "one", "--out", csv,
+                *(["--lcm", f"file://{log}?mode=w"] if live else ["--lcm-log", log]))
     assert r.code == 0, r.stderr
-    return exe.with_name("lcm_names.lcm"), log, csv
+    return exe.with_name("lcm_names.lcm"), log, csv, live
 
 
 def events(log):
@@ -61,7 +65,7 @@ def frame_class(lcm_file, package, into):
 
 
 def test_python_decodes_every_frame_by_name(logged, tmp_path):
-    lcm_file, log, _ = logged
+    lcm_file, log, _, live = logged
     frame_t = frame_class(lcm_file, "nm_lcm_names", tmp_path)
     ev = events(log)
     schema = nm.schema_t.decode(next(d for c, _, d in ev if c == "nm.lcm_names.schema"))
@@ -71,7 +75,11 @@ def test_python_decodes_every_frame_by_name(logged, tmp_path):
     named = [(ts, frame_t.decode(d)) for c, ts, d in ev if c == CHANNEL]
     assert len(generic) == len(named) == 11  # 1 s at 100 ms
     for g, (ts, f) in zip(generic, named):
-        assert (f.t, f.utime, ts) == (g.t, g.utime, g.utime)
+        assert f.t == g.t
+        if live:  # the wall clock, read for each message
+            assert g.utime <= f.utime <= ts < g.utime + 10 ** 6
+        else:  # the simulation time, in the message and the log
+            assert f.utime == ts == g.utime == round(g.t * 1e6)
         for name, value in zip(schema.names, g.values):
             field, k = FIELDS[name]
             got = getattr(f, field) if k is None else getattr(f, field)[k]
@@ -116,7 +124,7 @@ int main(int argc, char **argv)
 
 
 def test_c_decodes_every_frame_by_name(logged, tmp_path):
-    lcm_file, log, csv = logged
+    lcm_file, log, csv, _ = logged
     subprocess.run(["lcm-gen", "-c", "--c-cpath", str(tmp_path), "--c-hpath", str(tmp_path),
                     str(lcm_file)], check=True)
     (tmp_path / "reader.c").write_text(READER)
@@ -157,3 +165,14 @@ def test_arrays_are_fields_and_a_run_fills_what_it_records(tmp_path):
                 *(x for k, x in enumerate(f.pool_rate) if k != 3)]
         assert len(rest) == 242 and all(math.isnan(x) for x in rest)
     assert named[-1].pool_rate[3] > 0
+
+
+@pytest.mark.parametrize("out,lcm_name", [("dir", "dir/decay.lcm"), ("dir/sim.c", "dir/sim.lcm")])
+def test_nmc_compile_writes_the_type_beside_the_c(tmp_path, out, lcm_name):
+    model = Path(__file__).resolve().parents[2] / "models" / "examples" / "decay.nm"
+    proc = subprocess.run([sys.executable, "-m", "nmc", "compile", str(model), "-o", str(tmp_path / out)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    text = (tmp_path / lcm_name).read_text()
+    assert "package nm_decay;\n" in text
+    assert "    double  x;      // x: 1, state\n}\n" in text  # no outputs: the states

@@ -49,6 +49,8 @@ RUNS = {  # model -> argument lists
         ["--t-end", "1", "--stats"],
         ["equilibrium", "--set", "E0=20"],
         ["--start", "equilibrium", "--set", "E0=20", "--t-end", "0.2"],
+        # the named frames: arrays of 120, filled in part
+        ["--t-end", "0.2", "--record", "force,pool[3].rate", "--lcm-log", os.devnull],
     ],
 }
 
