@@ -234,6 +234,8 @@ typedef struct bus {
     listener L;
     mem_sink mem;
     nm_lcm_sink_options opt;
+    const nm_model *model;     /* NULL: lag_model */
+    const char *record;        /* NULL: the model's outputs */
 } bus;
 
 static int bus_open(void **state)
@@ -267,10 +269,13 @@ static run_result run_lag(bus *b, double t_end, double dt, nm_sim **sim_out)
     mem_sink *mem = &b->mem;
     run_result res;
     memset(&res, 0, sizeof res);
-    nm_sim *sim = nm_sim_create(&lag_model);
+    const nm_model *model = b->model ? b->model : &lag_model;
+    nm_sim *sim = nm_sim_create(model);
     assert_non_null(sim);
     nm_sim_set_t_end(sim, t_end);
     nm_sim_set_sample(sim, dt);
+    if (b->record)
+        assert_int_equal(nm_sim_record(sim, b->record), NM_OK);
     nm_sink also = mem_sink_of(mem);
     FILE *notices = tmpfile();
     assert_non_null(notices);
@@ -282,7 +287,7 @@ static run_result run_lag(bus *b, double t_end, double dt, nm_sim **sim_out)
     opt->notices = notices;
     nm_lcm_sink *ls = NULL;
     char err[512];
-    assert_int_equal(nm_lcm_sink_create(&lag_model, opt, &ls, err, sizeof err), NM_OK);
+    assert_int_equal(nm_lcm_sink_create(model, opt, &ls, err, sizeof err), NM_OK);
     nm_sink rows = nm_lcm_sink_rows(ls);
     nm_live live = nm_lcm_sink_live(ls);
     res.st = nm_sim_run_live(sim, &rows, &live);
@@ -575,6 +580,7 @@ static void another_publisher_is_warned(void **state)
     other.instance = 12345;
     other.model = other.title = other.source = other.experiment = (char *)"";
     other.frame_channel = other.control_channel = other.event_channel = (char *)"";
+    other.named_channel = other.named_type = (char *)"";
     /* One of each (lcm-gen's copy, in on_schema, memcpy's from NULL for none). */
     char *text[1] = {(char *)"v"};
     double num[1] = {0.0};
@@ -673,6 +679,111 @@ static void decimation(void **state)
         assert_near(b->L.frames[k].t, k * 0.01, 1e-12);
     }
     assert_near(b->L.schema->rate, 100.0, 1e-9);
+}
+
+/* The lag model with a type of its own: x, k2x, then an array of x and u. */
+static const nm_lcm_field lag_named_fields[] = {{0, 0, 0}, {2, 0, 0}, {0, 2, 1}};
+
+static nm_model lag_named(void)
+{
+    nm_model m = lag_model;
+    m.lcm_type = "nm_lag.frame_t";
+    m.lcm_fingerprint = UINT64_C(0x0123456789abcdef);
+    m.n_lcm_field = 3;
+    m.lcm_fields = lag_named_fields;
+    return m;
+}
+
+typedef struct named_frames {
+    int n;
+    unsigned char data[64][64];
+    int len[64];
+} named_frames;
+
+static void on_named(const lcm_recv_buf_t *rbuf, const char *ch, void *user)
+{
+    named_frames *N = user;
+    (void)ch;
+    if (N->n < 64 && rbuf->data_size <= 64) {
+        memcpy(N->data[N->n], rbuf->data, rbuf->data_size);
+        N->len[N->n++] = (int)rbuf->data_size;
+    }
+}
+
+static double be_double(const unsigned char *p)
+{
+    double x;
+    __double_decode_array(p, 0, 8, &x, 1);
+    return x;
+}
+
+/* Each frame also as the model's type on nm.lag.named: the fingerprint, the
+ * wall clock, t, then the fields' values from the same row (big-endian
+ * doubles), NaN for u, which this run does not record; the schema names
+ * the type and its channel. */
+static void named_frames_on_their_channel(void **state)
+{
+    bus *b = *state;
+    nm_model m = lag_named();
+    named_frames N;
+    memset(&N, 0, sizeof N);
+    lcm_subscription_t *sub = lcm_subscribe(b->lc, "nm\\.lag\\.named", on_named, &N);
+    lcm_subscription_set_queue_capacity(sub, 0);
+    b->model = &m;
+    b->record = "x,k2x";
+    int64_t before = g_get_real_time();
+    run_result r = run_lag(b, 0.5, 0.1, NULL);
+    assert_int_equal(r.st, NM_OK);
+    assert_int_equal(N.n, 6);
+    assert_int_equal(b->L.n_frame, 6);
+    for (int k = 0; k < N.n; k++) {
+        const unsigned char *d = N.data[k];
+        assert_int_equal(N.len[k], 8 + 8 + 8 + 4 * 8);
+        int64_t hash, utime;
+        __int64_t_decode_array(d, 0, 8, &hash, 1);
+        __int64_t_decode_array(d, 8, 8, &utime, 1);
+        assert_true((uint64_t)hash == UINT64_C(0x0123456789abcdef));
+        assert_true(utime >= before && utime <= g_get_real_time());
+        assert_true(be_double(d + 16) == mem_at(&b->mem, k, 0));
+        assert_true(be_double(d + 24) == mem_at(&b->mem, k, 1)); /* x */
+        assert_true(be_double(d + 32) == mem_at(&b->mem, k, 2)); /* k2x */
+        assert_true(be_double(d + 40) == mem_at(&b->mem, k, 1)); /* x, in the array */
+        assert_true(isnan(be_double(d + 48)));                   /* u: not recorded */
+    }
+    assert_true(mem_at(&b->mem, 5, 1) > 0.6);
+    assert_string_equal(b->L.schema->named_type, "nm_lag.frame_t");
+    assert_string_equal(b->L.schema->named_channel, "nm.lag.named");
+    lcm_unsubscribe(b->lc, sub);
+}
+
+/* Without a type of its own, no named frames, and the schema says so. */
+static void no_type_no_named_frames(void **state)
+{
+    bus *b = *state;
+    named_frames N;
+    memset(&N, 0, sizeof N);
+    lcm_subscription_t *sub = lcm_subscribe(b->lc, ".*named", on_named, &N);
+    assert_int_equal(run_lag(b, 0.2, 0.1, NULL).st, NM_OK);
+    assert_int_equal(b->L.n_frame, 3);
+    assert_int_equal(N.n, 0);
+    assert_string_equal(b->L.schema->named_type, "");
+    assert_string_equal(b->L.schema->named_channel, "");
+    lcm_unsubscribe(b->lc, sub);
+}
+
+/* A field table that points outside the model's signals is refused at create. */
+static void named_fields_out_of_range_are_refused(void **state)
+{
+    (void)state;
+    static const nm_lcm_field bad[] = {{0, 0, 0}, {1, 3, 1}};
+    nm_model m = lag_named();
+    m.lcm_fields = bad;
+    m.n_lcm_field = 2;
+    nm_lcm_sink *ls = NULL;
+    char err[256];
+    assert_int_equal(nm_lcm_sink_create(&m, NULL, &ls, err, sizeof err), NM_ERR_USAGE);
+    assert_null(ls);
+    assert_string_equal(err, "the model's LCM type nm_lag.frame_t: field 2 is not among its 3 signals");
 }
 
 /* The event log: lcm-logger's format, every event stamped in simulation
@@ -805,6 +916,9 @@ int main(void)
         cmocka_unit_test(log_write_error_stops_the_run),
         cmocka_unit_test_setup_teardown(decimation, bus_open, bus_close),
         cmocka_unit_test(event_log_in_simulation_time),
+        cmocka_unit_test_setup_teardown(named_frames_on_their_channel, bus_open, bus_close),
+        cmocka_unit_test_setup_teardown(no_type_no_named_frames, bus_open, bus_close),
+        cmocka_unit_test(named_fields_out_of_range_are_refused),
         cmocka_unit_test(bad_url_and_log_fail_at_create),
         cmocka_unit_test_setup_teardown(realtime_pacing_and_overruns, bus_open, bus_close),
     };
