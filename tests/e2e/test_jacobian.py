@@ -12,7 +12,7 @@ REPO = Path(__file__).resolve().parents[2]
 # oscillator_fit.nm reads a data file its test writes (oscillator.nm has its equations).
 MODELS = sorted(p for p in (REPO / "models").rglob("*.nm")) + \
     sorted(p for p in (REPO / "tests" / "e2e" / "models").rglob("*.nm") if p.name != "oscillator_fit.nm")
-ARRAYS = {"fuglevand1993.nm", "reflex_pool_array.nm"}  # no derived Jacobian (yet)
+ARRAYS = {"fuglevand1993.nm", "reflex_pool_array.nm", "lcm_names.nm"}  # no derived Jacobian (yet)
 # The extrapolated central differences (runtime/src/jacobian.c) resolve
 # ~1e-8 of an entry where the model is smooth; entries far below their
 # row's largest are differences of nearly equal sums, so are compared with
