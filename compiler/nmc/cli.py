@@ -156,11 +156,13 @@ def main(argv=None) -> int:
     s.set_defaults(func=cmd_check)
     s = sub.add_parser("compile", help="write the model's C source")
     s.add_argument("file")
-    s.add_argument("-o", "--output", default=".", help="directory for MODEL.c (and its LCM type MODEL.lcm), or a file name ending in .c")
+    s.add_argument("-o", "--output", default=".",
+                   help="directory for MODEL.c (and its LCM type MODEL.lcm), or a file name ending in .c")
     s.set_defaults(func=cmd_compile)
     s = sub.add_parser("build", help="compile and link the model's simulator")
     s.add_argument("file")
-    s.add_argument("-o", "--output", help="executable (default: the model's name); its LCM type goes beside it, NAME.lcm")
+    s.add_argument("-o", "--output",
+                   help="executable (default: the model's name); its LCM type goes beside it, NAME.lcm")
     s.add_argument("--shared", action="store_true",
                    help="a shared library for the Python API (nmc.simulator) instead")
     s.set_defaults(func=cmd_build)

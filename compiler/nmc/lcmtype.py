@@ -111,7 +111,8 @@ class LcmType:
             "",
             f"struct {STRUCT}",
             "{",
-            f"    int64_t utime;{' ' * (width - 5)}  // us: wall clock live, simulation time in an --lcm-log",
+            f"    int64_t utime;{' ' * (width - 5)}  "
+            "// us: wall clock live, simulation time in an --lcm-log",
             f"    double  t;{' ' * (width - 1)}  // s: simulation time",
         ]
         for f in self.fields:

@@ -170,8 +170,8 @@ def test_arrays_are_fields_and_a_run_fills_what_it_records(tmp_path):
 @pytest.mark.parametrize("out,lcm_name", [("dir", "dir/decay.lcm"), ("dir/sim.c", "dir/sim.lcm")])
 def test_nmc_compile_writes_the_type_beside_the_c(tmp_path, out, lcm_name):
     model = Path(__file__).resolve().parents[2] / "models" / "examples" / "decay.nm"
-    proc = subprocess.run([sys.executable, "-m", "nmc", "compile", str(model), "-o", str(tmp_path / out)],
-                          capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, "-m", "nmc", "compile", str(model), "-o",
+                           str(tmp_path / out)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     text = (tmp_path / lcm_name).read_text()
     assert "package nm_decay;\n" in text

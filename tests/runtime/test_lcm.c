@@ -783,7 +783,8 @@ static void named_fields_out_of_range_are_refused(void **state)
     char err[256];
     assert_int_equal(nm_lcm_sink_create(&m, NULL, &ls, err, sizeof err), NM_ERR_USAGE);
     assert_null(ls);
-    assert_string_equal(err, "the model's LCM type nm_lag.frame_t: field 2 is not among its 3 signals");
+    assert_string_equal(err,
+                        "the model's LCM type nm_lag.frame_t: field 2 is not among its 3 signals");
 }
 
 /* The event log: lcm-logger's format, every event stamped in simulation
