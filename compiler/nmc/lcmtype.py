@@ -28,7 +28,7 @@ from .ir import IRModel
 STRUCT = "frame_t"
 
 # Identifiers a field may not take: keywords of the languages lcm-gen writes
-# (C, C++, Python, Java, C#), LCM's type names, the members lcm-gen's classes
+# (C, C++, Python, Java, Lua; C# in later versions), LCM's type names, the members lcm-gen's classes
 # define next to the fields, the struct's own name (a C++ member may not be
 # named like its class) and the two fields every frame starts with.
 RESERVED = frozenset("""
@@ -46,6 +46,7 @@ RESERVED = frozenset("""
     strictfp super synchronized throws transient
     base checked decimal delegate event fixed foreach implicit internal lock object out override
     params readonly ref sbyte sealed stackalloc string uint ulong unchecked unsafe ushort
+    elseif end function local nil repeat then until
     int8_t int16_t int32_t int64_t
     encode decode copy get_hash LCM_FINGERPRINT LCM_FINGERPRINT_BASE
     """.split()) | {STRUCT, "utime", "t"}

@@ -1,15 +1,17 @@
 """Frames by name (issue 17): a simulator built by `nmc build` writes its
-model's LCM type beside it; a run with --lcm-log logs every frame twice,
-as nm.frame_t and as that type on <frame channel>.named, and the schema
-names the type and its channel. Decoded with what lcm-gen makes of the
-.lcm file, from Python (lcm.EventLog) and from C (lcm_eventlog_*), every
-named frame holds, bit for bit, the generic frame's values (Python) and
-the CSV's (C), under the field names the mapping gives; fields the run does
-not record are NaN."""
+model's LCM type beside it; a run with --lcm-log (or --lcm file://) logs
+every frame twice, as nm.frame_t and as that type on <frame
+channel>.named, and the schema names the type and its channel. Decoded
+with what lcm-gen makes of the .lcm file, from Python (lcm.EventLog), C
+(lcm_eventlog_*) and Java (lcm.logging.Log; lcm-spy is Java), every named
+frame holds, bit for bit, the generic frame's values (Python) and the
+CSV's (C, Java), under the field names the mapping gives; fields the run
+does not record are NaN."""
 import importlib.util
 import math
 import os
 import shlex
+import shutil
 import struct
 import subprocess
 import sys
@@ -136,13 +138,62 @@ def test_c_decodes_every_frame_by_name(logged, tmp_path):
                     str(tmp_path / "nm_lcm_names_frame_t.c"), *flags], check=True)
     out = subprocess.run([str(tmp_path / "reader"), str(log)], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
+    assert out.stdout.splitlines() == csv_bits(csv)
+
+
+def csv_bits(csv):
+    """The lines READER and JAVA_READER print, from the CSV: the bits of t,
+    the fields they read, and NaN for total (not recorded)."""
     lines = csv.read_text().splitlines()
     header = lines[0].split(",")
     rows = [dict(zip(header, map(float, line.split(",")))) for line in lines[2:]]
     order = ["t", "a.b", "a_b", "utime", "class", "encode", "frame_t", "p[1].x", "q[0].y", "q[1].y"]
-    want = [" ".join(bits(r[n]).hex() for n in order) + " " + bits(math.nan).hex() for r in rows]
-    assert out.stdout.splitlines() == want
-    assert len(want) == 11
+    assert len(rows) == 11
+    return [" ".join(bits(r[n]).hex() for n in order) + " " + bits(math.nan).hex() for r in rows]
+
+
+JAVA_READER = """
+import lcm.logging.Log;
+import nm_lcm_names.frame_t;
+
+public class Read {
+    static String b(double x) { return String.format("%016x", Double.doubleToRawLongBits(x)); }
+
+    public static void main(String[] args) throws Exception {
+        Log log = new Log(args[0], "r");
+        try {
+            while (true) {
+                Log.Event ev = log.readNext();
+                if (!ev.channel.equals("nm.lcm_names.named"))
+                    continue;
+                frame_t f = new frame_t(ev.data);
+                System.out.println(String.join(" ", b(f.t), b(f.a_b_2), b(f.a_b), b(f.utime_),
+                    b(f.class_), b(f.encode_), b(f.frame_t_), b(f.p_1_x), b(f.q_y[0]), b(f.q_y[1]),
+                    b(f.total)));
+            }
+        } catch (java.io.EOFException end) {
+        }
+    }
+}
+"""
+
+
+def test_java_decodes_every_frame_by_name(logged, tmp_path):
+    """lcm-spy is Java: the class lcm-gen -j makes decodes the frames (and
+    lcm-spy finds it by the fingerprint, on its CLASSPATH)."""
+    lcm_file, log, csv, _ = logged
+    jar = Path(lcm.__file__).resolve().parents[1] / "share" / "java" / "lcm.jar"
+    if shutil.which("javac") is None or not jar.is_file():
+        pytest.skip("needs javac and the lcm.jar of the lcm package")
+    subprocess.run(["lcm-gen", "-j", "--jpath", str(tmp_path), str(lcm_file)], check=True)
+    (tmp_path / "Read.java").write_text(JAVA_READER)
+    subprocess.run(["javac", "-cp", str(jar), "-d", str(tmp_path / "classes"),
+                    str(tmp_path / "Read.java"), str(tmp_path / "nm_lcm_names" / "frame_t.java")],
+                   check=True)
+    out = subprocess.run(["java", "-cp", f"{tmp_path / 'classes'}:{jar}", "Read", str(log)],
+                         capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.splitlines() == csv_bits(csv)
 
 
 def test_arrays_are_fields_and_a_run_fills_what_it_records(tmp_path):
