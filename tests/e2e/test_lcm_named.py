@@ -227,3 +227,13 @@ def test_nmc_compile_writes_the_type_beside_the_c(tmp_path, out, lcm_name):
     text = (tmp_path / lcm_name).read_text()
     assert "package nm_decay;\n" in text
     assert "    double  x;      // x: 1, state\n}\n" in text  # no outputs: the states
+
+
+def test_nmc_build_shared_writes_the_type_beside_the_library(tmp_path):
+    model = Path(__file__).resolve().parents[2] / "models" / "examples" / "decay.nm"
+    proc = subprocess.run([sys.executable, "-m", "nmc", "build", str(model), "--shared", "-o",
+                           str(tmp_path / "libdecay.so")], capture_output=True, text=True,
+                          env={**os.environ, "NM_BUILD_DIR": str(BUILD)})
+    assert proc.returncode == 0, proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["libdecay.lcm", "libdecay.so"]
+    assert "package nm_decay;\n" in (tmp_path / "libdecay.lcm").read_text()
