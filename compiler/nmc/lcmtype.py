@@ -28,9 +28,10 @@ from .ir import IRModel
 STRUCT = "frame_t"
 
 # Identifiers a field may not take: keywords of the languages lcm-gen writes
-# (C, C++, Python, Java, Lua; C# in later versions), LCM's type names, the members lcm-gen's classes
-# define next to the fields, the struct's own name (a C++ member may not be
-# named like its class) and the two fields every frame starts with.
+# (C, C++, Python, Java, Lua; C# in later versions), LCM's type names, the
+# members lcm-gen's classes define next to the fields, the struct's own name
+# (a C++ member may not be named like its class) and the two fields every
+# frame starts with.
 RESERVED = frozenset("""
     auto break case char const continue default do double else enum extern float for goto if
     inline int long register restrict return short signed sizeof static struct switch typedef
@@ -85,6 +86,8 @@ class LcmType:
 
     @property
     def package(self) -> str:
+        """``nm_MODEL``: one package per model (package nm holds the generic
+        types, and a model may be called frame or schema)."""
         return "nm_" + self.model
 
     @property
@@ -223,4 +226,6 @@ def lcm_type(ir: IRModel) -> LcmType:
                 fields.append(Field("", name, q.unit, kind, i))
     for f, ident in zip(fields, identifiers([f.name for f in fields])):
         f.ident = ident
+    # the package and the comments take the model's name as it is: the grammar's NAME
+    assert re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", ir.name), ir.name
     return LcmType(ir.name, fields)
