@@ -10,7 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from . import __version__
+from . import __version__, cli_cluster
 from .build import DriverError, build, cached
 from .diagnostics import NmErrors, render
 from .evaluate import NotConstantError, evaluate
@@ -156,7 +156,10 @@ def main(argv=None) -> int:
     s.add_argument("file")
     s.add_argument("sim_args", nargs=argparse.REMAINDER)
     s.set_defaults(func=cmd_run)
+    cli_cluster.add_commands(sub)
     args = p.parse_args(argv)
+    if args.command in ("sweep", "optimise"):
+        return cli_cluster.run(args)
     try:
         return args.func(args)
     except DriverError as e:

@@ -56,7 +56,7 @@ class _ParenNewlines:
 
 @lru_cache(maxsize=1)
 def _parser() -> lark.Lark:
-    return lark.Lark(GRAMMAR.read_text(), parser="lalr", lexer="contextual",
+    return lark.Lark(GRAMMAR.read_text(), parser="lalr", lexer="contextual", start=["start", "expr"],
                      propagate_positions=True, maybe_placeholders=True,
                      postlex=_ParenNewlines())
 
@@ -538,6 +538,29 @@ _CONTROL = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\x7f]")
 
 def parse(text: str, file: str = "<input>") -> ast.Module:
     """Parse one model file. Raises ``NmSyntaxError`` with a position."""
+    tree = _tree(text, file, "start")
+    try:
+        return _module(tree, file, text)
+    except lark.exceptions.VisitError as e:
+        if isinstance(e.orig_exc, NmSyntaxError):
+            raise e.orig_exc from None
+        raise
+
+
+def parse_expression(text: str, file: str = "<input>") -> ast.Expr:
+    """Parse one expression, as written in a model (a sweep's metric, say).
+    Raises ``NmSyntaxError`` with a position in text, named file."""
+    tree = _tree(text, file, "expr")
+    try:
+        return _Build(file).transform(tree)
+    except lark.exceptions.VisitError as e:
+        if isinstance(e.orig_exc, NmSyntaxError):
+            raise e.orig_exc from None
+        raise
+
+
+def _tree(text: str, file: str, start: str):
+    """The lark tree of text from rule start; syntax errors as NmSyntaxError."""
     bad = _CONTROL.search(text)
     if bad:
         line = text.count("\n", 0, bad.start()) + 1
@@ -548,7 +571,7 @@ def parse(text: str, file: str = "<input>") -> ast.Module:
     parser = _parser()
     parser.options.postlex.text = text
     try:
-        tree = parser.parse(text)
+        return parser.parse(text, start=start)
     except lark.UnexpectedToken as e:
         tok = e.token
         pos = SourcePos(file, tok.line or 1, tok.column or 1,
@@ -564,12 +587,6 @@ def parse(text: str, file: str = "<input>") -> ast.Module:
         raise NmSyntaxError(pos, f"unexpected character '{ch}'") from None
     except lark.UnexpectedEOF:
         raise NmSyntaxError(_end_pos(text, file), "unexpected end of file") from None
-    try:
-        return _module(tree, file, text)
-    except lark.exceptions.VisitError as e:
-        if isinstance(e.orig_exc, NmSyntaxError):
-            raise e.orig_exc from None
-        raise
 
 
 def _unclosed_note(text: str, upto: int | None) -> str | None:

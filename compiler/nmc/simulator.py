@@ -31,6 +31,13 @@ class _Stats(ctypes.Structure):
          ("taken_back", ctypes.c_long)]
 
 
+class _OptResult(ctypes.Structure):
+    """nm_opt_result (runtime/include/nm/nm.h), field for field."""
+
+    _fields_ = [("objective", ctypes.c_double), ("evaluations", ctypes.c_long),
+                ("failures", ctypes.c_long), ("result", ctypes.c_int)]
+
+
 class SimulationError(RuntimeError):
     """A run, a setting or a name that the runtime refused; the message is its
     reason. A run that failed part-way keeps what it computed in ``data``
@@ -55,7 +62,10 @@ class Simulator:
 
     def __init__(self, path, experiment: str | None = None):
         path = Path(path)
-        self._lib = ctypes.CDLL(str(_shared_library(path).resolve()))
+        self.library = _shared_library(path).resolve()
+        """The model's shared library this simulator runs (a worker of a
+        sweep loads the same file)."""
+        self._lib = ctypes.CDLL(str(self.library))
         self._bind()
         model = ctypes.c_int.in_dll(self._lib, "NM_MODEL")  # nm_model's first field: abi
         if model.value != ABI_VERSION:
@@ -89,6 +99,13 @@ class Simulator:
             ("nm_sim_system_rhs", I, [P, D, ctypes.POINTER(D), ctypes.POINTER(D)]),
             ("nm_sim_jacobian", I, [P, ctypes.POINTER(D), I, ctypes.POINTER(D)]),
             ("nm_sim_initial", I, [P, ctypes.POINTER(D)]),
+            ("nm_sim_param_bounds", I, [P, S, ctypes.POINTER(D), ctypes.POINTER(D)]),
+            ("nm_sim_mre", I, [P, I, ctypes.POINTER(D)]), ("nm_sim_load_params", I, [P, S]),
+            ("nm_optimise_size", I, [P, S, I, I, ctypes.c_long, ctypes.POINTER(I)]),
+            ("nm_optimise_start", I, [P, S, I, I, ctypes.c_long, I, ctypes.POINTER(D),
+                                      ctypes.POINTER(_OptResult)]),
+            ("nm_optimise_report", I, [P, S, I, I, ctypes.c_long, ctypes.POINTER(D),
+                                       ctypes.POINTER(_OptResult), P, P]),
         ]:
             f = getattr(lib, name)
             f.restype, f.argtypes = res, args
@@ -117,6 +134,78 @@ class Simulator:
             raise SimulationError(f"unknown param '{name}', or an array whose elements differ "
                                   "(name one, as in pool[3].thr)")
         return v
+
+    def bounds(self, name: str) -> tuple:
+        """A param's declared bounds (lo, hi), SI; -inf/inf where it has none."""
+        lo, hi = ctypes.c_double(), ctypes.c_double()
+        self._check(self._lib.nm_sim_param_bounds(self._sim, _c_text("param", name),
+                                                  ctypes.byref(lo), ctypes.byref(hi)))
+        return lo.value, hi.value
+
+    def mre(self, pade_order: int = 0) -> float:
+        """The MRE (1/s): the largest real part of the eigenvalues of the
+        model linearised at the selected experiment's equilibrium, its delays
+        as Padé filters of pade_order (0: as delays() set them), as an
+        optimise block's `minimise mre`."""
+        v = ctypes.c_double()
+        self._check(self._lib.nm_sim_mre(self._sim, int(pade_order), ctypes.byref(v)))
+        return v.value
+
+    def optimise_starts(self, name: str, maxeval: int = 0, starts: int = 0, seed: int = -1) -> int:
+        """How many starts optimise block name makes (with the overrides as
+        the simulator's `optimise NAME --maxeval --starts --seed`; 0 or -1:
+        the block's own)."""
+        k = self._lib.nm_optimise_size(self._sim, _c_text("optimisation", name), maxeval, starts,
+                                       seed, None)
+        if k < 0:
+            self._check(1)
+        return k
+
+    def optimise_start(self, name: str, k: int, maxeval: int = 0, starts: int = 0,
+                       seed: int = -1) -> dict:
+        """Run start k (0-based) of optimise block name: {"x": its best point
+        (the varied params in the block's order), "objective", "evaluations",
+        "failures", "result"}; a distributed search runs these on workers and
+        gives them to optimise_report."""
+        import numpy as np
+        n = ctypes.c_int()
+        key = _c_text("optimisation", name)
+        if self._lib.nm_optimise_size(self._sim, key, maxeval, starts, seed, ctypes.byref(n)) < 0:
+            self._check(1)
+        x = np.empty(max(n.value, 1))
+        res = _OptResult()
+        self._check(self._lib.nm_optimise_start(self._sim, key, maxeval, starts, seed, int(k),
+                                                x.ctypes.data_as(ctypes.POINTER(ctypes.c_double)),
+                                                ctypes.byref(res)))
+        return {"x": x[:n.value].tolist(), **{f: getattr(res, f) for f, _ in _OptResult._fields_}}
+
+    def optimise_report(self, name: str, results: list, maxeval: int = 0, starts: int = 0,
+                        seed: int = -1) -> str:
+        """The JSON text the simulator's `optimise NAME` writes, from every
+        start's optimise_start result (by start); the simulation is left at
+        the best params. Raises SimulationError as that run fails (every
+        evaluation failed, a constraint not met), with the JSON in .data."""
+        import tempfile
+        import numpy as np
+        xs = np.ascontiguousarray([r["x"] for r in results], dtype=float).reshape(-1)
+        res = (_OptResult * max(len(results), 1))()
+        for k, r in enumerate(results):
+            res[k] = _OptResult(*(r[f] for f, _ in _OptResult._fields_))
+        libc = ctypes.CDLL(None)
+        libc.fopen.restype, libc.fopen.argtypes = ctypes.c_void_p, [ctypes.c_char_p, ctypes.c_char_p]
+        libc.fclose.argtypes = [ctypes.c_void_p]
+        with tempfile.NamedTemporaryFile(suffix=".json") as tmp:
+            f = libc.fopen(tmp.name.encode(), b"w")
+            if not f:
+                raise OSError(f"cannot write {tmp.name}")
+            status = self._lib.nm_optimise_report(
+                self._sim, _c_text("optimisation", name), maxeval, starts, seed,
+                xs.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), res, f, None)
+            libc.fclose(f)
+            text = Path(tmp.name).read_text()
+        if status != 0:
+            raise SimulationError(self._lib.nm_sim_error(self._sim).decode(errors="replace"), text)
+        return text
 
     def record(self, *names: str):
         """Record these signals instead of the experiment's list."""
@@ -223,11 +312,10 @@ class Simulator:
         self._lib.nm_sim_stats(self._sim, ctypes.byref(s))
         return {name: getattr(s, name) for name, _ in _Stats._fields_}
 
-    def run(self, t_end: float | None = None, sample: float | None = None,
-            rtol: float | None = None, atol: float | None = None):
-        """Simulate; a NumPy structured array with a field per recorded signal (t
-        first). A run that fails raises SimulationError with the rows it
-        computed before the failure in its ``data``."""
+    def configure(self, t_end: float | None = None, sample: float | None = None,
+                  rtol: float | None = None, atol: float | None = None):
+        """Set the run's end, sample interval and tolerances (SI) for what
+        follows, runs and searches alike; None keeps each as it is."""
         if t_end is not None:
             self._check(self._lib.nm_sim_set_t_end(self._sim, float(t_end)))
         if sample is not None:
@@ -237,6 +325,18 @@ class Simulator:
             atol = self._atol if atol is None else float(atol)
             self._check(self._lib.nm_sim_set_tolerances(self._sim, rtol, atol))
             self._rtol, self._atol = rtol, atol
+
+    def load_params(self, path):
+        """Set the params of a JSON file's "params" object (an optimise
+        result), as --params."""
+        self._check(self._lib.nm_sim_load_params(self._sim, _c_text("path", str(path))))
+
+    def run(self, t_end: float | None = None, sample: float | None = None,
+            rtol: float | None = None, atol: float | None = None):
+        """Simulate; a NumPy structured array with a field per recorded signal (t
+        first). A run that fails raises SimulationError with the rows it
+        computed before the failure in its ``data``."""
+        self.configure(t_end, sample, rtol, atol)
         status = self._lib.nm_sim_run_rows(self._sim, self._rows)
         data = self._table()
         if status != 0:

@@ -28,6 +28,7 @@ typedef struct opt_shared {
     long evals, budget, failures;
     double best, t0, last_report;
     int starts, done;
+    int bar;                   /* the log is a terminal: a bar redrawn in place */
 } opt_shared;
 
 /* One thread's search: its own simulation and objective's accumulators. */
@@ -35,7 +36,7 @@ typedef struct opt_run {
     nm_sim *sim;
     const nm_optimisation *o;
     opt_shared *sh;
-    long evals;
+    long evals, failures;
     /* functional objectives: what the sink accumulates */
     double acc, t_prev, v_prev;
     long rows;
@@ -160,6 +161,20 @@ static double mre_at(opt_run *r)
     return mre;
 }
 
+nm_status nm_sim_mre(nm_sim *sim, int pade_order, double *mre)
+{
+    nm_delay_mode mode = sim->delay_mode;
+    int order = sim->pade_order;
+    nm_status st = pade_order > 0 ? nm_sim_set_delays(sim, NM_DELAY_PADE, pade_order) : NM_OK;
+    opt_run r = {.sim = sim};
+    sim->error[0] = '\0'; /* what mre_at's analyses leave is this call's reason */
+    *mre = st == NM_OK ? mre_at(&r) : NAN;
+    nm_sim_set_delays(sim, mode, order);
+    if (st == NM_OK && !isfinite(*mre))
+        st = sim->error[0] ? NM_ERR_SOLVER : nm__fail(sim, NM_ERR_SOLVER, "the eigenvalues failed");
+    return st;
+}
+
 /* Set the varied params to x. */
 static nm_status set_varied(opt_run *r, const double *x)
 {
@@ -185,16 +200,46 @@ static double objective_at(opt_run *r, const double *x)
     return o->objective == NM_OBJ_FIT ? fit_error(r) : r->acc;
 }
 
-/* Progress on the log, every 2 s or when forced; the caller holds the lock. */
+/* Progress on the log, every 2 s (on a terminal, a bar redrawn every 0.2
+ * s) or when forced; the caller holds the lock. The fraction done is that
+ * of the starts or of the evaluation budget, whichever is further (a local
+ * search often stops well inside its budget); the rate and the time left
+ * follow from it. */
 static void report(opt_shared *sh, int force)
 {
     double now = nm__seconds();
-    if (sh->log == NULL || (!force && now - sh->last_report < 2.0))
+    if (sh->log == NULL || (!force && now - sh->last_report < (sh->bar ? 0.2 : 2.0)))
         return;
     sh->last_report = now;
-    fprintf(sh->log, "optimise %s: %d/%d starts done, %ld evaluations of a budget of %ld, "
-            "best %.10g, %.1f s\n", sh->o->name, sh->done, sh->starts, sh->evals, sh->budget,
-            sh->best, now - sh->t0);
+    double dt = now - sh->t0, rate = dt > 0 ? (double)sh->evals / dt : 0.0;
+    double frac = fmax((double)sh->done / sh->starts,
+                       sh->budget > 0 ? fmin(1.0, (double)sh->evals / (double)sh->budget) : 0.0);
+    double left = frac > 0 ? dt * (1.0 - frac) / frac : NAN;
+    if (sh->bar) {
+        char bar[31];
+        int filled = (int)(30 * frac);
+        for (int i = 0; i < 30; i++)
+            bar[i] = i < filled ? '#' : '.';
+        bar[30] = '\0';
+        fprintf(sh->log, "\r\033[Koptimise %s [%s] %3.0f %%, %d/%d starts, %ld evaluations, "
+                "%.0f/s, best %.6g, %.0f s, %.0f s left", sh->o->name, bar, 100 * frac, sh->done,
+                sh->starts, sh->evals, rate, sh->best, dt, left);
+    } else {
+        fprintf(sh->log, "optimise %s: %d/%d starts done, %ld evaluations of a budget of %ld, "
+                "best %.10g, %.1f s, %.0f evaluations/s, about %.0f s left\n", sh->o->name, sh->done,
+                sh->starts, sh->evals, sh->budget, sh->best, dt, rate, left);
+    }
+    fflush(sh->log);
+}
+
+/* The search's last word on the log: its time (not in the JSON, which is
+ * the same from run to run). */
+static void finish_report(opt_shared *sh)
+{
+    if (sh->log == NULL)
+        return;
+    fprintf(sh->log, "%soptimise %s: %d starts, %ld evaluations in %.1f s\n", sh->bar ? "\r\033[K" : "",
+            sh->o->name, sh->starts, sh->evals, nm__seconds() - sh->t0);
     fflush(sh->log);
 }
 
@@ -213,6 +258,7 @@ static double nlopt_objective(unsigned n, const double *x, double *grad, void *d
                     r->o->name, sh->evals, nm_sim_error(r->sim)[0] ? nm_sim_error(r->sim) : "not finite",
                     NM_PENALTY);
         sh->failures++;
+        r->failures++;
         f = NM_PENALTY;
     }
     if (f < sh->best)
@@ -291,17 +337,115 @@ static void json_params(FILE *out, const nm_model *m, const nm_optimisation *o, 
     fprintf(out, "}");
 }
 
+/* An optimise block as a search runs it: the declared block with the
+ * caller's overrides, its algorithm, and the delay mode to restore. */
+typedef struct opt_plan {
+    nm_optimisation block;
+    nlopt_algorithm alg;
+    int global;
+    int given_start0;          /* start 0 is the params given (a local search), not drawn */
+    int n_starts;
+    nm_delay_mode mode;        /* the simulation's, put back by unplan */
+    int order;
+} opt_plan;
+
+/* Find block name, apply the overrides, and set sim up for its evaluations
+ * (experiment, recorded signal, Padé delays for an MRE). */
+static nm_status plan(nm_sim *sim, const char *name, int maxeval, int starts, long seed, opt_plan *p)
+{
+    const nm_model *m = sim->model;
+    const nm_optimisation *found = NULL;
+    for (int i = 0; name != NULL && i < m->n_optimisation; i++)
+        if (strcmp(m->optimisations[i].name, name) == 0)
+            found = &m->optimisations[i];
+    if (found == NULL) {
+        if (m->n_optimisation == 0)
+            return nm__fail(sim, NM_ERR_NAME, "unknown optimisation '%s': the model has none",
+                            name ? name : "");
+        return nm__fail(sim, NM_ERR_NAME, "unknown optimisation '%s' (the model has '%s'%s)",
+                        name ? name : "", m->optimisations[0].name, m->n_optimisation > 1 ? ", ..." : "");
+    }
+    *p = (opt_plan){.block = *found, .mode = sim->delay_mode, .order = sim->pade_order};
+    nm_optimisation *o = &p->block;
+    if (maxeval > 0)
+        o->maxeval = maxeval;
+    if (starts > 0)
+        o->starts = starts;
+    if (seed >= 0)
+        o->seed = (unsigned)seed;
+    p->n_starts = o->starts > 0 ? o->starts : 1;
+    p->global = strcmp(o->algorithm, "global") == 0;
+    int local = strcmp(o->algorithm, "local") == 0;
+    p->alg = p->global ? NLOPT_GN_CRS2_LM : local ? NLOPT_LN_SBPLX : nlopt_algorithm_from_string(o->algorithm);
+    if ((int)p->alg < 0)
+        return nm__fail(sim, NM_ERR_USAGE, "optimise %s: NLopt has no algorithm '%s'", o->name,
+                        o->algorithm);
+    p->given_start0 = local || o->algorithm[0] == 'L'; /* LN_..., LD_...: a local algorithm */
+    if (o->objective != NM_OBJ_MRE && o->experiment >= 0) {
+        nm_status st = nm_sim_select(sim, m->experiments[o->experiment].name);
+        if (st == NM_OK)
+            st = nm_sim_record(sim, m->signals[o->signal].name);
+        if (st != NM_OK)
+            return st;
+    }
+    if (o->objective == NM_OBJ_MRE || (o->has_constraint && o->constraint_signal < 0))
+        nm_sim_set_delays(sim, NM_DELAY_PADE, o->pade_order);
+    return NM_OK;
+}
+
+static void unplan(nm_sim *sim, const opt_plan *p)
+{
+    nm_sim_set_delays(sim, p->mode, p->order);
+}
+
+/* Start k's first point into x: the params given (start 0 of a local
+ * search), else drawn from the seed and k alone. */
+static void start_point(const nm_sim *sim, const opt_plan *p, int k, double *x)
+{
+    const nm_optimisation *o = &p->block;
+    if (k == 0 && p->given_start0) {
+        for (int j = 0; j < o->n_vary; j++)
+            x[j] = fmin(fmax(nm_sim_param(sim, sim->model->params[o->vary[j]].name), o->lo[j]), o->hi[j]);
+        return;
+    }
+    uint64_t rng = (uint64_t)o->seed * 0x100000001B3ull + (uint64_t)k;
+    for (int j = 0; j < o->n_vary; j++)
+        x[j] = o->lo[j] + uniform(&rng) * (o->hi[j] - o->lo[j]);
+}
+
+/* Start k of the search on run's simulation: x in (its first point), out
+ * (the best found); its counts into *res. */
+static nm_status one_start(opt_run *run, const opt_plan *p, int k, double *x, nm_opt_result *res)
+{
+    const nm_optimisation *o = &p->block;
+    double f = HUGE_VAL;
+    nlopt_srand((unsigned long)o->seed + (unsigned long)k); /* NLopt's generator is per thread */
+    nlopt_result r = NLOPT_SUCCESS;
+    long evals0 = run->evals, failures0 = run->failures;
+    nm_status st = run_phase(run, p->alg, o->maxeval, x, &f, &r);
+    /* Local polishes: CRS2 finds the basin, Sbplx the floor. Sbplx is
+     * restarted while it improves (a restart renews its step sizes, which
+     * have shrunk in a narrow valley), within maxeval more. */
+    for (int budget = o->maxeval; st == NM_OK && p->global && budget > 0;) {
+        long before = run->evals;
+        double f_before = f;
+        st = run_phase(run, NLOPT_LN_SBPLX, budget, x, &f, &r);
+        budget -= (int)(run->evals - before);
+        if (!(f < f_before - 1e-9 * fabs(f_before)))
+            break;
+    }
+    *res = (nm_opt_result){.objective = f, .evaluations = run->evals - evals0,
+                           .failures = run->failures - failures0, .result = (int)r};
+    return st;
+}
+
 /* Every start's results, by start; threads take starts k = first, first +
  * step, ..., so each start's search is the same whichever thread runs it. */
 typedef struct opt_starts {
-    const nm_optimisation *o;
+    const opt_plan *p;
     opt_shared *sh;
-    nlopt_algorithm alg;
-    int global, n_starts;
-    int given_start0;          /* start 0 is the params given (a local search), not drawn */
-    double *x, *f;             /* n_starts x n_vary points, n_starts objectives */
-    nlopt_result *res;
-    long *evals;
+    double *x;                 /* n_starts x n_vary points */
+    nm_opt_result *res;
 } opt_starts;
 
 typedef struct opt_worker {
@@ -315,33 +459,11 @@ static void *run_starts(void *arg)
 {
     opt_worker *w = arg;
     opt_starts *all = w->all;
-    const nm_optimisation *o = all->o;
-    int n = o->n_vary;
-    for (int k = w->first; w->st == NM_OK && k < all->n_starts; k += w->step) {
-        double *x = all->x + (size_t)k * (size_t)n, f = HUGE_VAL;
-        if (k > 0 || !all->given_start0) {
-            uint64_t rng = (uint64_t)o->seed * 0x100000001B3ull + (uint64_t)k;
-            for (int j = 0; j < n; j++)
-                x[j] = o->lo[j] + uniform(&rng) * (o->hi[j] - o->lo[j]);
-        }
-        nlopt_srand((unsigned long)o->seed + (unsigned long)k); /* NLopt's generator is per thread */
-        nlopt_result res = NLOPT_SUCCESS;
-        long evals0 = w->run.evals;
-        w->st = run_phase(&w->run, all->alg, o->maxeval, x, &f, &res);
-        /* Local polishes: CRS2 finds the basin, Sbplx the floor. Sbplx is
-         * restarted while it improves (a restart renews its step sizes,
-         * which have shrunk in a narrow valley), within maxeval more. */
-        for (int budget = o->maxeval; w->st == NM_OK && all->global && budget > 0;) {
-            long before = w->run.evals;
-            double f_before = f;
-            w->st = run_phase(&w->run, NLOPT_LN_SBPLX, budget, x, &f, &res);
-            budget -= (int)(w->run.evals - before);
-            if (!(f < f_before - 1e-9 * fabs(f_before)))
-                break;
-        }
-        all->f[k] = f;
-        all->res[k] = res;
-        all->evals[k] = w->run.evals - evals0;
+    int n = all->p->block.n_vary;
+    for (int k = w->first; w->st == NM_OK && k < all->p->n_starts; k += w->step) {
+        double *x = all->x + (size_t)k * (size_t)n;
+        start_point(w->run.sim, all->p, k, x);
+        w->st = one_start(&w->run, all->p, k, x, &all->res[k]);
         pthread_mutex_lock(&all->sh->lock);
         all->sh->done++;
         report(all->sh, 1);
@@ -360,7 +482,8 @@ static nm_status run_all(nm_sim *sim, opt_starts *all, int threads)
     nm_status st = (w && tid) ? NM_OK : nm__fail(sim, NM_ERR_MEMORY, "out of memory");
     for (int i = 0; st == NM_OK && i < threads; i++) {
         w[i] = (opt_worker){.all = all, .first = i, .step = threads};
-        w[i].run = (opt_run){.sim = threads == 1 ? sim : nm__sim_clone(sim), .o = all->o, .sh = all->sh};
+        w[i].run = (opt_run){.sim = threads == 1 ? sim : nm__sim_clone(sim), .o = &all->p->block,
+                             .sh = all->sh};
         if (w[i].run.sim == NULL)
             st = nm__fail(sim, NM_ERR_MEMORY, "out of memory");
     }
@@ -392,113 +515,46 @@ static nm_status run_all(nm_sim *sim, opt_starts *all, int threads)
     return st;
 }
 
-nm_status nm_optimise(nm_sim *sim, const char *name, FILE *out, FILE *log)
-{
-    return nm_optimise_with(sim, name, 0, 0, -1, 0, out, log);
-}
-
-nm_status nm_optimise_with(nm_sim *sim, const char *name, int maxeval, int starts, long seed,
-                           int threads, FILE *out, FILE *log)
+/* The result as JSON, from every start's: the same whoever ran the starts.
+ * The simulation is left at the best params. */
+static nm_status write_report(nm_sim *sim, const opt_plan *p, const double *xs,
+                              const nm_opt_result *res, FILE *out, FILE *log)
 {
     const nm_model *m = sim->model;
-    const nm_optimisation *found = NULL;
-    for (int i = 0; i < m->n_optimisation; i++)
-        if (strcmp(m->optimisations[i].name, name) == 0)
-            found = &m->optimisations[i];
-    nm_optimisation block;
-    const nm_optimisation *o = NULL;
-    if (found != NULL) { /* the block as declared, with the caller's overrides */
-        block = *found;
-        if (maxeval > 0)
-            block.maxeval = maxeval;
-        if (starts > 0)
-            block.starts = starts;
-        if (seed >= 0)
-            block.seed = (unsigned)seed;
-        o = &block;
-    }
-    if (o == NULL) {
-        if (m->n_optimisation == 0)
-            return nm__fail(sim, NM_ERR_NAME, "unknown optimisation '%s': the model has none", name);
-        return nm__fail(sim, NM_ERR_NAME, "unknown optimisation '%s' (the model has '%s'%s)", name,
-                        m->optimisations[0].name, m->n_optimisation > 1 ? ", ..." : "");
-    }
-    int global = strcmp(o->algorithm, "global") == 0, local = strcmp(o->algorithm, "local") == 0;
-    nlopt_algorithm alg = global ? NLOPT_GN_CRS2_LM : local ? NLOPT_LN_SBPLX
-                                                            : nlopt_algorithm_from_string(o->algorithm);
-    if ((int)alg < 0)
-        return nm__fail(sim, NM_ERR_USAGE, "optimise %s: NLopt has no algorithm '%s'", o->name,
-                        o->algorithm);
-    int from_params = local || o->algorithm[0] == 'L'; /* LN_..., LD_...: a local algorithm */
-    if (o->objective != NM_OBJ_MRE && o->experiment >= 0) {
-        nm_status st = nm_sim_select(sim, m->experiments[o->experiment].name);
-        if (st == NM_OK)
-            st = nm_sim_record(sim, m->signals[o->signal].name);
-        if (st != NM_OK)
-            return st;
-    }
-    nm_delay_mode mode = sim->delay_mode;
-    int order = sim->pade_order;
-    if (o->objective == NM_OBJ_MRE || (o->has_constraint && o->constraint_signal < 0))
-        nm_sim_set_delays(sim, NM_DELAY_PADE, o->pade_order);
-
-    int K = o->starts > 0 ? o->starts : 1, n = o->n_vary;
-    /* maxeval per start, and maxeval more for a global start's local
-     * polishes (run_starts); NLopt may overrun a phase's by a few. */
-    long budget = (long)K * o->maxeval * (global ? 2 : 1);
-    opt_shared sh = {.o = o, .log = log, .best = HUGE_VAL, .t0 = nm__seconds(), .starts = K,
-                     .budget = budget};
-    pthread_mutex_init(&sh.lock, NULL);
-    opt_starts all = {.o = o, .sh = &sh, .alg = alg, .global = global, .n_starts = K};
-    all.x = calloc((size_t)K * (size_t)n + 1, sizeof *all.x);
-    all.f = calloc((size_t)K, sizeof *all.f);
-    all.res = calloc((size_t)K, sizeof *all.res);
-    all.evals = calloc((size_t)K, sizeof *all.evals);
-    nm_status st = (all.x && all.f && all.res && all.evals) ? NM_OK
-                                                           : nm__fail(sim, NM_ERR_MEMORY, "out of memory");
-    if (st == NM_OK && from_params) { /* a local search polishes the params it is given */
-        all.given_start0 = 1;
-        for (int j = 0; j < n; j++)
-            all.x[j] = fmin(fmax(nm_sim_param(sim, m->params[o->vary[j]].name), o->lo[j]), o->hi[j]);
-    }
-    if (threads <= 0) {
-        long cpus = sysconf(_SC_NPROCESSORS_ONLN);
-        threads = cpus > 0 ? (int)cpus : 1;
-    }
-    if (threads > K)
-        threads = K;
-    if (st == NM_OK)
-        st = run_all(sim, &all, threads);
-
+    const nm_optimisation *o = &p->block;
+    int K = p->n_starts, n = o->n_vary, best_k = -1;
     double best = HUGE_VAL;
-    int best_k = -1;
+    long evals = 0, failures = 0;
     fprintf(out, "{\n  \"model\": \"%s\",\n  \"optimisation\": \"%s\",\n  \"algorithm\": \"%s\",\n",
-            m->name, o->name, global ? "GN_CRS2_LM + LN_SBPLX" : nlopt_algorithm_name(alg));
+            m->name, o->name, p->global ? "GN_CRS2_LM + LN_SBPLX" : nlopt_algorithm_name(p->alg));
     fprintf(out, "  \"starts\": [");
-    for (int k = 0; st == NM_OK && k < K; k++) {
+    for (int k = 0; k < K; k++) {
         fprintf(out, "%s\n    {\"start\": %d, \"objective\": %.17g, \"evaluations\": %ld, "
-                "\"result\": \"%s\", \"params\": ", k ? "," : "", k + 1, all.f[k], all.evals[k],
-                nlopt_result_to_string(all.res[k]));
-        json_params(out, m, o, all.x + (size_t)k * (size_t)n);
+                "\"result\": \"%s\", \"params\": ", k ? "," : "", k + 1, res[k].objective,
+                res[k].evaluations, nlopt_result_to_string((nlopt_result)res[k].result));
+        json_params(out, m, o, xs + (size_t)k * (size_t)n);
         fprintf(out, "}");
-        if (all.f[k] < best) {
-            best = all.f[k];
+        evals += res[k].evaluations;
+        failures += res[k].failures;
+        if (res[k].objective < best) {
+            best = res[k].objective;
             best_k = k;
         }
     }
     fprintf(out, "\n  ]");
     double constraint_value = NAN;
-    if (st == NM_OK && best_k >= 0) {
-        const double *best_x = all.x + (size_t)best_k * (size_t)n;
-        opt_run r = {.sim = sim, .o = o, .sh = &sh};
+    nm_status st = NM_OK;
+    if (best_k >= 0) {
+        const double *best_x = xs + (size_t)best_k * (size_t)n;
+        opt_run r = {.sim = sim, .o = o};
         set_varied(&r, best_x); /* leave the simulation at the best params */
         if (o->has_constraint)
             constraint_value = constrained_at(&r);
         static const char *const kinds[] = {"mre", "integral", "max", "final", "fit"};
         fprintf(out, ",\n  \"objective\": \"%s\",\n  \"best\": %.17g,\n  \"result\": \"%s\",\n"
-                "  \"evaluations\": %ld,\n  \"failed_evaluations\": %ld,\n  \"seconds\": %.3f,\n"
-                "  \"params\": ", kinds[o->objective], best, nlopt_result_to_string(all.res[best_k]),
-                sh.evals, sh.failures, nm__seconds() - sh.t0);
+                "  \"evaluations\": %ld,\n  \"failed_evaluations\": %ld,\n  \"params\": ",
+                kinds[o->objective], best, nlopt_result_to_string((nlopt_result)res[best_k].result),
+                evals, failures);
         json_params(out, m, o, best_x);
         /* an objective or constraint at the equilibrium: where that rest lies */
         double *x_rest = malloc(((size_t)m->n_state + 1) * sizeof *x_rest);
@@ -511,19 +567,11 @@ nm_status nm_optimise_with(nm_sim *sim, const char *name, int maxeval, int start
                 nm__rest_warn(log, m, &at, "the analysis is");
         }
         free(x_rest);
-        fprintf(out, "\n}\n");
-    } else {
-        fprintf(out, "\n}\n");
     }
+    fprintf(out, "\n}\n");
     fflush(out);
-    free(all.x);
-    free(all.f);
-    free(all.res);
-    free(all.evals);
-    pthread_mutex_destroy(&sh.lock);
-    nm_sim_set_delays(sim, mode, order);
     /* met within NLopt's tolerance: a constrained optimum lies on the bound */
-    if (st == NM_OK && o->has_constraint
+    if (o->has_constraint
         && !(o->constraint_sign * (constraint_value - o->constraint) <= 1e-8 * fmax(1.0, fabs(o->constraint)))) {
         const char *what = o->constraint_signal < 0 ? "mre" : m->signals[o->constraint_signal].name;
         st = nm__fail(sim, NM_ERR_SOLVER, "optimise %s: the constraint %s %s %g cannot be met: "
@@ -533,5 +581,97 @@ nm_status nm_optimise_with(nm_sim *sim, const char *name, int maxeval, int start
     if (st == NM_OK && best >= NM_PENALTY)
         st = nm__fail(sim, NM_ERR_SOLVER, "optimise %s: every evaluation failed (%s)", o->name,
                       nm_sim_error(sim));
+    return st;
+}
+
+nm_status nm_optimise(nm_sim *sim, const char *name, FILE *out, FILE *log)
+{
+    return nm_optimise_with(sim, name, 0, 0, -1, 0, out, log);
+}
+
+nm_status nm_optimise_with(nm_sim *sim, const char *name, int maxeval, int starts, long seed,
+                           int threads, FILE *out, FILE *log)
+{
+    opt_plan p;
+    nm_status st = plan(sim, name, maxeval, starts, seed, &p);
+    if (st != NM_OK)
+        return st;
+    const nm_optimisation *o = &p.block;
+    int K = p.n_starts, n = o->n_vary;
+    /* maxeval per start, and maxeval more for a global start's local
+     * polishes (one_start); NLopt may overrun a phase's by a few. */
+    long budget = (long)K * o->maxeval * (p.global ? 2 : 1);
+    opt_shared sh = {.o = o, .log = log, .best = HUGE_VAL, .t0 = nm__seconds(), .starts = K,
+                     .budget = budget, .bar = log != NULL && isatty(fileno(log))};
+    pthread_mutex_init(&sh.lock, NULL);
+    opt_starts all = {.p = &p, .sh = &sh};
+    all.x = calloc((size_t)K * (size_t)n + 1, sizeof *all.x);
+    all.res = calloc((size_t)K, sizeof *all.res);
+    st = (all.x && all.res) ? NM_OK : nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    if (threads <= 0) {
+        long cpus = sysconf(_SC_NPROCESSORS_ONLN);
+        threads = cpus > 0 ? (int)cpus : 1;
+    }
+    if (threads > K)
+        threads = K;
+    if (st == NM_OK)
+        st = run_all(sim, &all, threads);
+    if (st == NM_OK) {
+        finish_report(&sh);
+        st = write_report(sim, &p, all.x, all.res, out, log);
+    } else {
+        fprintf(out, "{\n  \"model\": \"%s\",\n  \"optimisation\": \"%s\"\n}\n", sim->model->name, o->name);
+        fflush(out);
+    }
+    free(all.x);
+    free(all.res);
+    pthread_mutex_destroy(&sh.lock);
+    unplan(sim, &p);
+    return st;
+}
+
+int nm_optimise_size(nm_sim *sim, const char *name, int maxeval, int starts, long seed, int *n_vary)
+{
+    opt_plan p;
+    if (plan(sim, name, maxeval, starts, seed, &p) != NM_OK)
+        return -1;
+    unplan(sim, &p);
+    if (n_vary != NULL)
+        *n_vary = p.block.n_vary;
+    return p.n_starts;
+}
+
+nm_status nm_optimise_start(nm_sim *sim, const char *name, int maxeval, int starts, long seed, int k,
+                            double *x, nm_opt_result *res)
+{
+    opt_plan p;
+    nm_status st = plan(sim, name, maxeval, starts, seed, &p);
+    if (st != NM_OK)
+        return st;
+    if (k < 0 || k >= p.n_starts) {
+        unplan(sim, &p);
+        return nm__fail(sim, NM_ERR_USAGE, "optimise %s: no start %d (it has %d)", p.block.name, k,
+                        p.n_starts);
+    }
+    opt_shared sh = {.o = &p.block, .best = HUGE_VAL, .t0 = nm__seconds(), .starts = p.n_starts};
+    pthread_mutex_init(&sh.lock, NULL);
+    opt_run run = {.sim = sim, .o = &p.block, .sh = &sh};
+    start_point(sim, &p, k, x);
+    st = one_start(&run, &p, k, x, res);
+    free(run.fit_t);
+    free(run.fit_v);
+    pthread_mutex_destroy(&sh.lock);
+    unplan(sim, &p);
+    return st;
+}
+
+nm_status nm_optimise_report(nm_sim *sim, const char *name, int maxeval, int starts, long seed,
+                             const double *x, const nm_opt_result *res, FILE *out, FILE *log)
+{
+    opt_plan p;
+    nm_status st = plan(sim, name, maxeval, starts, seed, &p);
+    if (st == NM_OK)
+        st = write_report(sim, &p, x, res, out, log);
+    unplan(sim, &p);
     return st;
 }

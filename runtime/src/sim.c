@@ -306,6 +306,19 @@ double nm_sim_param(const nm_sim *sim, const char *name)
     return sim->p[i];
 }
 
+nm_status nm_sim_param_bounds(nm_sim *sim, const char *name, double *lo, double *hi)
+{
+    if (sim == NULL || name == NULL)
+        return NM_ERR_USAGE;
+    int count, stride;
+    int i = find_params(sim, name, &count, &stride);
+    if (i < 0)
+        return NM_ERR_NAME;
+    *lo = sim->model->params[i].lo;
+    *hi = sim->model->params[i].hi;
+    return NM_OK;
+}
+
 int nm__repeated_signal(const nm_model *m, const int *list, int n)
 {
     unsigned char *seen = calloc(m->n_signal > 0 ? (size_t)m->n_signal : 1, 1);

@@ -29,11 +29,10 @@ def test_mre_optimum_is_the_double_root(double_root):
 
 
 def test_same_seed_same_result_bit_for_bit(double_root):
-    a = result(run_sim(double_root, "optimise", "spread"))
-    b = result(run_sim(double_root, "optimise", "spread"))
-    for r in (a, b):
-        r.pop("seconds")
-    assert a == b
+    a = run_sim(double_root, "optimise", "spread")
+    b = run_sim(double_root, "optimise", "spread")
+    assert a.stdout == b.stdout  # text, so that no key may hold the run's time
+    a = result(a)
     assert len(a["starts"]) == 3
     values = {s["objective"] for s in a["starts"]}
     assert len(values) > 1           # independent starts spread (60 evaluations each)
@@ -44,8 +43,6 @@ def test_threads_do_not_change_the_result(double_root):
     thread or three, the JSON is the same bit for bit."""
     one = result(run_sim(double_root, "optimise", "spread", "--threads", "1"))
     three = result(run_sim(double_root, "optimise", "spread", "--threads", "3"))
-    for r in (one, three):
-        r.pop("seconds")
     assert one == three
 
 

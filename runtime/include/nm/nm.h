@@ -469,6 +469,8 @@ nm_status nm_sim_set_text(nm_sim *sim, const char *assignment);
 /** Current value of a param (SI); NaN for an unknown name, and for an array's
  * name unless every element has the same value. */
 double nm_sim_param(const nm_sim *sim, const char *name);
+/** A param's declared bounds (SI; -HUGE_VAL/HUGE_VAL where it has none). */
+nm_status nm_sim_param_bounds(nm_sim *sim, const char *name, double *lo, double *hi);
 /** Record these signals (comma-separated names) instead of the experiment's
  * list; an array's name records each element (pool[0].x, pool[1].x, ...). */
 nm_status nm_sim_record(nm_sim *sim, const char *names);
@@ -638,6 +640,37 @@ nm_status nm_optimise(nm_sim *sim, const char *name, FILE *out, FILE *log);
  */
 nm_status nm_optimise_with(nm_sim *sim, const char *name, int maxeval, int starts, long seed,
                            int threads, FILE *out, FILE *log);
+/** The MRE (largest real part of the eigenvalues) of the model linearised
+ * at the selected experiment's equilibrium, its delays as Padé filters of
+ * pade_order (0: as the simulation is set), as `minimise mre` takes it. */
+nm_status nm_sim_mre(nm_sim *sim, int pade_order, double *mre);
+/**
+ * One start of an optimisation, for a search spread over processes or
+ * machines (nmc optimise --scheduler): the driver asks each worker for
+ * some starts (nm_optimise_start on a simulation set up as its own) and
+ * writes the result from all of them (nm_optimise_report), the same JSON
+ * as nm_optimise_with gives from the same starts.
+ */
+typedef struct nm_opt_result {
+    double objective;        /* the start's best (1e10 where every evaluation failed) */
+    long evaluations;
+    long failures;           /* evaluations that failed (counted as 1e10) */
+    int result;              /* NLopt's nlopt_result of its last phase */
+} nm_opt_result;
+
+/** The number of starts of block name with the overrides of
+ * nm_optimise_with, and its varied params' count into *n_vary; -1 with
+ * the reason on sim for an unknown block. */
+int nm_optimise_size(nm_sim *sim, const char *name, int maxeval, int starts, long seed, int *n_vary);
+/** Start k (0-based) of block name: its best point into x (n_vary values)
+ * and its counts into *res. The simulation's params stay as they were
+ * set; the search leaves them at its last evaluation. */
+nm_status nm_optimise_start(nm_sim *sim, const char *name, int maxeval, int starts, long seed, int k,
+                            double *x, nm_opt_result *res);
+/** The JSON of nm_optimise_with from every start's best point (x: starts x
+ * n_vary, by start) and result; the simulation is left at the best params. */
+nm_status nm_optimise_report(nm_sim *sim, const char *name, int maxeval, int starts, long seed,
+                             const double *x, const nm_opt_result *res, FILE *out, FILE *log);
 /** Set the params of the "params" object of a JSON file (as nm_optimise writes). */
 nm_status nm_sim_load_params(nm_sim *sim, const char *path);
 /** --start equilibrium: runs begin at the equilibrium, delays' histories filled with it. */

@@ -1,0 +1,148 @@
+"""What a sweep measures of each run: metrics written like an optimise
+block's objectives, `max(abs(theta))`, `integral((ankle.angle - 0.1 rad)^2)`,
+`final(x)`, `min(...)`, `mean(...)` or `mre`, parsed with the model
+language's grammar and evaluated over a run's recorded samples (SI)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+from . import ast
+from .diagnostics import NmSyntaxError, render
+from .parse import parse_expression
+
+# How a functional reduces a signal's samples y at times t.
+AGGREGATES = ("max", "min", "integral", "final", "mean")
+
+
+class MetricError(ValueError):
+    """A metric that cannot be read or evaluated; the message is one
+    diagnostic, with the metric's text and a caret where it has a place."""
+
+
+@dataclass(frozen=True)
+class Metric:
+    text: str                 # as written: the CSV column's name
+    kind: str                 # an AGGREGATES name, or "mre"
+    expr: ast.Expr | None     # the expression reduced (None for mre)
+    names: tuple              # the names it reads, in order of first use
+
+
+def parse_metric(text: str) -> Metric:
+    """The metric written in text; MetricError when it is not one."""
+    label = "--metric"
+    try:
+        e = parse_expression(text, label)
+    except NmSyntaxError as err:
+        raise MetricError(render(err, {label: text})) from None
+
+    def fail(node, message):
+        raise MetricError(render(NmSyntaxError(node.pos, message), {label: text}))
+
+    if isinstance(e, ast.Ref) and e.name == "mre":
+        return Metric(text, "mre", None, ())
+    if not (isinstance(e, ast.Call) and e.func in AGGREGATES and len(e.args) == 1 and not e.kwargs):
+        fail(e, "a metric is mre or one of " + ", ".join(f"{f}(...)" for f in AGGREGATES)
+             + " of an expression of the recorded signals")
+    names = []
+    for node in _walk(e.args[0]):
+        if isinstance(node, ast.Ref):
+            if node.name not in names and node.name != "pi":
+                names.append(node.name)
+        elif isinstance(node, ast.Call):
+            if node.func not in _ELEMENTWISE or node.kwargs:
+                fail(node, f"{node.func}() cannot be used in a metric; it may use "
+                     + ", ".join(sorted(_ELEMENTWISE)))
+            if node.func in ("min", "max") and len(node.args) != 2:
+                fail(node, f"{node.func}() of one argument inside a metric: write the metric "
+                     f"itself as {node.func}(...), or compare two values, {node.func}(a, b)")
+        elif not isinstance(node, (ast.Num, ast.BinOp, ast.Neg, ast.Compare, ast.Logic, ast.If)):
+            fail(node, "a metric may use numbers, signals, arithmetic, comparisons and "
+                 "if-then-else only")
+    return Metric(text, e.func, e.args[0], tuple(names))
+
+
+def _walk(expr):
+    """expr and every node under it."""
+    stack = [expr]
+    while stack:
+        node = stack.pop()
+        yield node
+        stack.extend(ast.children(node))
+
+
+def evaluate(metric: Metric, t, columns: dict, params: dict):
+    """The metric's value over one run: t (its sample times) and columns
+    (name -> its samples) for the signals it reads, params (name -> SI) for
+    the params it reads. The run's own MRE is not here (Simulator.mre)."""
+    import numpy as np
+    with np.errstate(all="ignore"):  # a NaN is the value, reported as it is
+        y = np.broadcast_to(np.asarray(_values(metric.expr, columns, params), dtype=float), t.shape)
+    if y.size == 0:
+        raise MetricError(f"{metric.text}: the run recorded no samples")
+    if metric.kind == "max":
+        return float(np.max(y))
+    if metric.kind == "min":
+        return float(np.min(y))
+    if metric.kind == "final":
+        return float(y[-1])
+    area = float(np.trapezoid(y, t))  # as the optimiser's integral: trapezoids on the samples
+    if metric.kind == "integral":
+        return area
+    span = float(t[-1] - t[0])
+    return area / span if span > 0 else float(y[0])
+
+
+@lru_cache(maxsize=1)
+def _numpy_funcs():
+    """The metric's functions, elementwise."""
+    import numpy as np
+    import scipy.special
+    return {
+        "exp": np.exp, "log": np.log, "sin": np.sin, "cos": np.cos, "tan": np.tan,
+        "asin": np.arcsin, "acos": np.arccos, "atan": np.arctan, "sinh": np.sinh,
+        "cosh": np.cosh, "tanh": np.tanh, "sqrt": np.sqrt, "abs": np.abs, "sign": np.sign,
+        "min": np.minimum, "max": np.maximum, "clamp": np.clip, "atan2": np.arctan2,
+        "pow": np.power, "gammainc": scipy.special.gammainc,
+        "gammaincc": scipy.special.gammaincc, "gammaincinv": scipy.special.gammaincinv,
+    }
+
+
+_ELEMENTWISE = frozenset(("exp", "log", "sin", "cos", "tan", "asin", "acos", "atan", "sinh",
+                          "cosh", "tanh", "sqrt", "abs", "sign", "min", "max", "clamp", "atan2",
+                          "pow", "gammainc", "gammaincc", "gammaincinv"))
+
+
+def _values(expr, columns: dict, params: dict):
+    """expr's value at every sample (an array, or a number where it reads
+    no signal)."""
+    import numpy as np
+    if isinstance(expr, ast.Num):
+        return expr.value
+    if isinstance(expr, ast.Ref):
+        if expr.name in columns:
+            return columns[expr.name]
+        if expr.name in params:
+            return params[expr.name]
+        if expr.name == "pi":
+            return np.pi
+        raise MetricError(f"unknown name '{expr.name}' in a metric")
+    if isinstance(expr, ast.If):
+        return np.where(_values(expr.cond, columns, params) != 0,
+                        _values(expr.then, columns, params), _values(expr.other, columns, params))
+    v = [_values(c, columns, params) for c in ast.children(expr)]
+    if isinstance(expr, ast.Neg):
+        return np.negative(v[0])
+    if isinstance(expr, ast.BinOp):
+        return {"+": np.add, "-": np.subtract, "*": np.multiply, "/": np.divide,
+                "^": np.power}[expr.op](v[0], v[1])
+    if isinstance(expr, ast.Compare):
+        return {"<": np.less, "<=": np.less_equal, ">": np.greater, ">=": np.greater_equal,
+                "==": np.equal, "!=": np.not_equal}[expr.op](v[0], v[1]).astype(float)
+    if isinstance(expr, ast.Logic):
+        if expr.op == "not":
+            return (np.asarray(v[0]) == 0).astype(float)
+        f = np.logical_and if expr.op == "and" else np.logical_or
+        return f(np.asarray(v[0]) != 0, np.asarray(v[1]) != 0).astype(float)
+    return _numpy_funcs()[expr.func](*v)
+
