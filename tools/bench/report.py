@@ -19,12 +19,14 @@ STATS = re.compile(r"stats: (\d+) steps, (\d+) right-hand sides \+ (\d+) for (\d
                    r"(\d+) restarts; (.*): \S+ s of the run's (\S+) s \(([A-Z ]+); (\d+) steps taken back")
 
 
-def options(doc: str, section: str):
+def options(doc: str, section: str, extra=()):
     """The command line of a benchmark that runs the built simulators:
-    --repeats and --docs; returns them and the build directory
-    ($NM_BUILD_DIR, else build/ of the repository)."""
+    --repeats, --docs and extra [(flag, type, default)]; returns them and
+    the build directory ($NM_BUILD_DIR, else build/ of the repository)."""
     ap = argparse.ArgumentParser(description=doc.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=5)
+    for flag, kind, default in extra:
+        ap.add_argument(flag, type=kind, default=default)
     ap.add_argument("--docs", type=Path, help=f"rewrite this file's {section} section")
     a = ap.parse_args()
     return a, Path(os.environ.get("NM_BUILD_DIR", Path(__file__).resolve().parents[2] / "build"))

@@ -8,7 +8,8 @@ negative, delayed either-sign and undelayed feedback, each jointly with the
 cocontraction under the 0.25 bound (the model's optimise blocks, five
 starts each, run on every CPU). Writes every result's JSON to OUT_DIR and
 prints the table side by side with the seed's. Shows a progress bar per
-optimisation and a line per finished step with the elapsed time; takes
+optimisation and the grid search (tqdm: rate and time left) and a line per
+finished step with the elapsed time; takes
 about 13 minutes on two cores.
 
 Usage: table3.py BUILD_DIR OUT_DIR
@@ -21,6 +22,8 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+from tqdm import tqdm
 
 REPO = Path(__file__).resolve().parents[2]
 FULL = ["--set", "q_max=0.995"]  # resting active states up to 0.995 (stimulations below 1)
@@ -102,7 +105,8 @@ def max_stiffness(exe: Path) -> list:
     best = []
     for j, (pair, bis) in enumerate(CROSSING):
         top = (float("-inf"), {})
-        for values in itertools.product(GRID, repeat=1 + len(bis)):
+        for values in tqdm(list(itertools.product(GRID, repeat=1 + len(bis))), unit="point",
+                           desc=f"grid, joint {j + 1}", file=sys.stderr, leave=False):
             params = {**OFF, "q_max": 0.995, **dict(zip([pair, *bis], values))}
             if not holds(exe, params):
                 continue
@@ -114,25 +118,27 @@ def max_stiffness(exe: Path) -> list:
     return best
 
 
-def optimise(exe: Path, out_dir: Path, name: str, args: list) -> dict:
-    """Run one optimisation, drawing its stderr progress as a bar; its JSON
-    goes to OUT_DIR/NAME.json."""
-    with open(out_dir / f"{name}.log", "w") as log:
+def optimise(exe: Path, out_dir: Path, name: str, args: list) -> tuple:
+    """Run one optimisation, drawing its stderr progress as a tqdm bar of
+    evaluations (rate, time left); its JSON goes to OUT_DIR/NAME.json.
+    Returns (the result, its seconds)."""
+    t0 = time.monotonic()
+    with open(out_dir / f"{name}.log", "w") as log, \
+            tqdm(total=None, unit="eval", desc=name, file=sys.stderr, leave=False) as bar:
         p = subprocess.Popen([str(exe), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         for line in p.stderr:
             log.write(line)
             m = re.search(r"(\d+)/(\d+) starts done, (\d+) evaluations of a budget of (\d+), "
                           r"best ([-+0-9.e]+?),", line)
             if m:
-                frac = min(int(m.group(3)) / int(m.group(4)), 1.0)
-                bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
-                print(f"\r\033[K{name} [{bar}] {100 * frac:3.0f} %, {m.group(1)}/{m.group(2)} starts, "
-                      f"best {float(m.group(5)):+.3f}", end="", file=sys.stderr, flush=True)
+                bar.total = int(m.group(4))
+                bar.update(int(m.group(3)) - bar.n)
+                bar.set_postfix_str(f"{m.group(1)}/{m.group(2)} starts, best {float(m.group(5)):+.3f}")
         stdout = p.stdout.read()
         if p.wait() != 0:
             sys.exit(f"{exe.name} {' '.join(args)} failed; see {out_dir / (name + '.log')}")
     (out_dir / f"{name}.json").write_text(stdout)
-    return json.loads(stdout)
+    return json.loads(stdout), time.monotonic() - t0
 
 
 def main() -> None:
@@ -154,10 +160,10 @@ def main() -> None:
     (a.out / "max_stiffness.json").write_text(json.dumps([{"stiffness": k, "params": p} for k, p in grid],
                                                          indent=1) + "\n")
     for name, label, seed, args in RUNS:
-        r = optimise(exe, a.out, name, args)
+        r, seconds = optimise(exe, a.out, name, args)
         starts = ", ".join(f"{s['objective']:+.3f}" for s in r["starts"])
         k = joint_stiffness(exe, "--params", str(a.out / f"{name}.json"), *args[2:])
-        say(f"{label}: MRE {r['best']:+.3f} ({r['seconds']:.0f} s)")
+        say(f"{label}: MRE {r['best']:+.3f} ({seconds:.0f} s)")
         rows.append((label, seed, f"{r['best']:+.3f}; " + ", ".join(f"{v:.0f}" for v in k), starts))
         if name == "open_loop":
             rows.append(("maximal attainable stiffness (grid)", "230, 318, 791",
