@@ -77,14 +77,18 @@ _SIMULATORS: dict = {}
 
 
 def library_file(digest: str, data: bytes) -> Path:
-    """The library's file on this machine, written once (atomically, since
-    a machine's workers share its temporary directory)."""
+    """The library's file on this machine, in the user's nm cache (not a
+    shared temporary directory, where another user could put a file
+    first), written once and atomically (a machine's workers share it)."""
+    from .build import cache_dir
     path = _FILES.get(digest)
-    if path is not None and path.exists():
+    if path is not None:
         return path
-    path = Path(tempfile.gettempdir()) / f"nm-model-{digest}.so"
+    if library_digest(data) != digest:
+        raise ClusterError("the model library that reached this worker is not the one sent")
+    path = cache_dir() / f"worker-{digest}.so"
     if not path.exists() or library_digest(path.read_bytes()) != digest:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".so")
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".so.partial")
         with os.fdopen(fd, "wb") as f:
             f.write(data)
         os.replace(tmp, path)
