@@ -1,5 +1,13 @@
 cmake_minimum_required(VERSION 3.20)
-project(nm VERSION 0.1 LANGUAGES C)
+# nm's one version is the compiler's (compiler/nmc/__init__.py), which
+# pyproject.toml reads too: the runtime, its CMake package and nmrt.pc carry it.
+file(STRINGS ${CMAKE_CURRENT_SOURCE_DIR}/compiler/nmc/__init__.py nm_version_line
+     REGEX "^__version__ = \"[0-9]+\\.[0-9]+\\.[0-9]+\"")
+string(REGEX MATCH "[0-9]+\\.[0-9]+\\.[0-9]+" nm_version "${nm_version_line}")
+if(NOT nm_version)
+  message(FATAL_ERROR "no __version__ = \"X.Y.Z\" in compiler/nmc/__init__.py")
+endif()
+project(nm VERSION ${nm_version} LANGUAGES C)
 
 # nm: the runtime library (libnmrt), its cmocka tests, the models under
 # models/ (compiled by nmc at build time) and the Python test suites, all

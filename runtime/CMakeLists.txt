@@ -66,6 +66,8 @@ target_include_directories(nmrt PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:include>)
 target_compile_options(nmrt PRIVATE -Wall -Wextra -Werror)
+# nm_runtime_version(): the project's version (compiler/nmc/__init__.py).
+target_compile_definitions(nmrt PRIVATE NM_RUNTIME_VERSION="${PROJECT_VERSION}")
 target_include_directories(nmrt PUBLIC $<BUILD_INTERFACE:${nm_lcm_c_dir}>)
 add_dependencies(nmrt nm_lcmtypes)
 # LAPACKE is loaded at run time (lapack.c): linking it slows every start.

@@ -7,6 +7,7 @@ without simplification; the file's structure is the Jinja2 template
 """
 from __future__ import annotations
 
+import hashlib
 import math
 import re
 from pathlib import Path
@@ -339,16 +340,34 @@ _ENV.filters["c_str"] = c_string
 _ENV.filters["c_num"] = c_number
 
 
+# Where the version and the model hash go, while the C is rendered and
+# hashed: "??" never comes out of c_string (it escapes every "?") nor out of
+# an expression (" ? " has spaces), so these stand only where the template
+# puts them.
+_VERSION_SLOT, _VERSION_C_SLOT, _HASH_C_SLOT = "??nm-version??", "??nm-version-c??", "??model-hash-c??"
+
+
 def emit_c(ir: IRModel) -> str:
-    """The C source of ir's simulator."""
+    """The C source of ir's simulator. Its nm_model names the nmc version
+    and the model's hash: "sha256:" and the SHA-256 of this text with the
+    version and the hash left out. That covers everything the model is
+    (its .nm file, the files it uses, tables and fit data, all embedded;
+    files appear by base name only), so the hash is the same on any machine
+    and under any path, and changes when the model does (or when an nmc
+    writes other C for it); the version is named apart."""
     # The compiler's unit table, for the simulator's --set and its messages.
     units = [(sym, scale, dim, int(sym in PREFIXABLE)) for sym, (scale, dim) in SYMBOLS.items()]
     prefixes = [(p, 10.0 ** e) for p, e in PREFIXES.items()]
     dim_names = [(dim, dim.unit_text(), name) for dim, name in DIM_NAMES.items()]
     c = Emitter(ir)
-    return _ENV.get_template("model.c.j2").render(
-        m=ir, c=c, file_name=Path(ir.file).name, version=__version__,
-        units=units, prefixes=prefixes, dim_names=dim_names, **_statements(ir, c))
+    text = _ENV.get_template("model.c.j2").render(
+        m=ir, c=c, file_name=Path(ir.file).name, version=_VERSION_SLOT, nm_version=_VERSION_C_SLOT,
+        model_hash=_HASH_C_SLOT, units=units, prefixes=prefixes, dim_names=dim_names,
+        **_statements(ir, c))
+    digest = hashlib.sha256(text.encode("utf-8", "surrogateescape")).hexdigest()
+    return (text.replace(_VERSION_SLOT, __version__)
+            .replace(_VERSION_C_SLOT, c_string(__version__))
+            .replace(_HASH_C_SLOT, c_string(f"sha256:{digest}")))
 
 
 # Lets (doubles) above which the generated functions keep them on the heap:

@@ -66,6 +66,8 @@ class Quantity:
     reads: list = field(default_factory=list)  # a state's: the (state, stride) its derivative reads
     internal: bool = False          # a let that is not a signal (a term of the mechanics' equations)
     sampled: tuple | None = None    # a sampled state's: (its period param, its next let)
+    decl_unit: str = ""             # the unit its declaration is written in ("pps/nA", "ms"); else unit
+    decl_scale: float = 1.0         # SI value of one decl_unit: shown = SI / decl_scale
 
 @dataclass
 class Experiment:

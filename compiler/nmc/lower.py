@@ -97,8 +97,10 @@ def lower(checked: CheckedModel, errors: list[NmError]) -> IRModel:
         dim = dims.of_symbol(name)
         dim = dim if isinstance(dim, Dim) else DIMENSIONLESS
         size, split = flat.shapes.get(name, (0, 0))
-        return Quantity(name, d.pos, kind, dim, unit_text(d, dim), expr_value, doc=getattr(d, "doc", ""),
-                        size=size, split=split)
+        unit, ann = unit_text(d, dim), _declared_unit(d)
+        shown = (ann.text, ann.scale) if ann is not None and ann.dim == dim else (unit, 1.0)
+        return Quantity(name, d.pos, kind, dim, unit, expr_value, doc=getattr(d, "doc", ""),
+                        size=size, split=split, decl_unit=shown[0], decl_scale=shown[1])
 
     for name in _topological(checked.graphs["param"]):
         d = flat.symbols[name]

@@ -18,7 +18,7 @@ from pathlib import Path
 
 # The runtime's ABI (NM_ABI_VERSION in runtime/include/nm/nm.h) this module
 # was written against: the nm_model layout and the nm_sim_* calls bound below.
-ABI_VERSION = 7
+ABI_VERSION = 8
 
 
 class _Stats(ctypes.Structure):
@@ -89,6 +89,8 @@ class Simulator:
             ("nm_sim_system_rhs", I, [P, D, ctypes.POINTER(D), ctypes.POINTER(D)]),
             ("nm_sim_jacobian", I, [P, ctypes.POINTER(D), I, ctypes.POINTER(D)]),
             ("nm_sim_initial", I, [P, ctypes.POINTER(D)]),
+            ("nm_sim_model_version", S, [P]), ("nm_sim_model_hash", S, [P]),
+            ("nm_runtime_version", S, []),
         ]:
             f = getattr(lib, name)
             f.restype, f.argtypes = res, args
@@ -96,6 +98,23 @@ class Simulator:
     def _check(self, status: int):
         if status != 0:
             raise SimulationError(self._lib.nm_sim_error(self._sim).decode(errors="replace"))
+
+    @property
+    def version(self) -> str:
+        """The nm version that generated the loaded model ("0.8.0"), as its
+        outputs name it; compare nmc.__version__ and runtime_version."""
+        return self._lib.nm_sim_model_version(self._sim).decode()
+
+    @property
+    def runtime_version(self) -> str:
+        """The version of the libnmrt the model library was linked with."""
+        return self._lib.nm_runtime_version().decode()
+
+    @property
+    def model_hash(self) -> str:
+        """The loaded model's hash, "sha256:" and 64 hex digits (nm_model.hash:
+        of its generated C, so of everything the model is)."""
+        return self._lib.nm_sim_model_hash(self._sim).decode()
 
     def select(self, experiment: str | None):
         """Select an experiment or variant (None: the model's inputs as declared)."""

@@ -16,7 +16,7 @@
 #include "nm_internal.h"
 
 typedef struct nm_cli {
-    int list, help, stats;
+    int list, help, stats, version;
     const char *experiment, *variant, *out, *record;
     const char *t_end, *sample, *rtol, *atol, *delays, *start, *params, *linsol,
                *jacobian, *max_step, *method;
@@ -36,7 +36,7 @@ static const nm__cli_option options[] = {
     {"--channel", NM__OPT_VALUE},   {"--lcm-rate", NM__OPT_VALUE}, {"--realtime", NM__OPT_OPTIONAL},
     {"--lcm-log", NM__OPT_VALUE},   {"--linsol", NM__OPT_VALUE},   {"--stats", NM__OPT_FLAG},
     {"--jacobian", NM__OPT_VALUE},  {"--max-step", NM__OPT_VALUE},
-    {"--method", NM__OPT_VALUE},
+    {"--method", NM__OPT_VALUE},    {"--version", NM__OPT_FLAG},
 };
 
 int nm__cli_error(int code, const char *fmt, ...)
@@ -108,6 +108,7 @@ static void store(nm_cli *cli, const char *name, const char *value)
     if (strcmp(name, "--list") == 0) cli->list = 1;
     else if (strcmp(name, "--stats") == 0) cli->stats = 1;
     else if (strcmp(name, "--help") == 0) cli->help = 1;
+    else if (strcmp(name, "--version") == 0) cli->version = 1;
     else if (strcmp(name, "--experiment") == 0) cli->experiment = value;
     else if (strcmp(name, "--variant") == 0) cli->variant = value;
     else if (strcmp(name, "--set") == 0) cli->set[cli->n_set++] = value;
@@ -246,6 +247,8 @@ static void print_help(const nm_model *m)
           "  --realtime [F]      pace simulation time to the wall clock, F simulated\n"
           "                      seconds per second (default 1); overruns are reported\n"
           "  --lcm-log FILE      write an lcm-logger event log, stamped in simulation time\n"
+          "  --version           the nm version that generated this simulator, its\n"
+          "                      runtime's, and the model's hash\n"
           "  --help              show this help\n"
           "\n"
           "\n"
@@ -355,34 +358,48 @@ static void row_name(char *buf, size_t len, const char *element, int split, int 
     nm__format(buf, len, "%.*s[0..%d]%s", split, element, count - 1, close ? close + 1 : "");
 }
 
+/* Param i's value in units of scale (SI: 1); an array's: the range of its elements'. */
+static void param_value(const nm_sim *sim, int i, double scale, char *buf, size_t len)
+{
+    const nm_param_info *p = &sim->model->params[i];
+    double lo = sim->p[i], hi = lo;
+    for (int k = 1; k < p->count; k++) {
+        lo = fmin(lo, sim->p[i + k * p->stride]);
+        hi = fmax(hi, sim->p[i + k * p->stride]);
+    }
+    if (lo != hi)
+        nm__format(buf, len, "%.6g..%.6g", lo / scale, hi / scale);
+    else
+        nm__format(buf, len, "%.6g", lo / scale);
+}
+
+/* The --list row of a param: value, unit and bounds in its declared unit,
+ * then the value in SI when that differs. */
 static void param_cell(const list_ctx *c, int row, int col, char *buf, size_t len)
 {
     int i = c->idx[row];
     const nm_param_info *p = &c->m->params[i];
+    double scale;
+    const char *unit = nm__param_shown(p, &scale);
     switch (col) {
     case 0: row_name(buf, len, p->name, p->split, p->count); break;
-    case 1:
-        if (p->count > 1) { /* an array's values: their range */
-            double lo = c->sim->p[i], hi = lo;
-            for (int k = 1; k < p->count; k++) {
-                lo = fmin(lo, c->sim->p[i + k * p->stride]);
-                hi = fmax(hi, c->sim->p[i + k * p->stride]);
-            }
-            if (lo != hi) {
-                nm__format(buf, len, "%.6g..%.6g", lo, hi);
-                break;
-            }
-        }
-        nm__format(buf, len, "%.6g", c->sim->p[i]);
-        break;
-    case 2: nm__format(buf, len, "%s", dash(p->unit)); break;
+    case 1: param_value(c->sim, i, scale, buf, len); break;
+    case 2: nm__format(buf, len, "%s", dash(unit)); break;
     case 3:
         if (isinf(p->lo) && isinf(p->hi))
             nm__format(buf, len, "-");
         else
-            nm__format(buf, len, "[%g, %g]", p->lo, p->hi);
+            nm__format(buf, len, "[%g, %g]", p->lo / scale, p->hi / scale);
         break;
-    case 4: nm__format(buf, len, "%s", dash(p->where)); break;
+    case 4: /* SI, where the declared unit is not */
+        if (scale == 1.0 && strcmp(unit, p->unit ? p->unit : "") == 0) {
+            nm__format(buf, len, "-");
+            break;
+        }
+        param_value(c->sim, i, 1.0, buf, len);
+        nm__format(buf + strlen(buf), len - strlen(buf), " %s", dash(p->unit));
+        break;
+    case 5: nm__format(buf, len, "%s", dash(p->where)); break;
     default: nm__format(buf, len, "%s", p->doc ? p->doc : ""); break;
     }
 }
@@ -398,13 +415,20 @@ static const char *kind_name(nm_signal_kind kind)
     return "?";
 }
 
+/* A signal's row: its declared unit, and the SI one when that differs. */
 static void signal_cell(const list_ctx *c, int row, int col, char *buf, size_t len)
 {
     const nm_signal_info *s = &c->m->signals[c->idx[row]];
+    double scale;
+    const char *unit = nm__signal_shown(s, &scale);
     switch (col) {
     case 0: row_name(buf, len, s->name, s->split, s->count); break;
     case 1: nm__format(buf, len, "%s", kind_name(s->kind)); break;
-    case 2: nm__format(buf, len, "%s", dash(s->unit)); break;
+    case 2: nm__format(buf, len, "%s", dash(unit)); break;
+    case 3:
+        nm__format(buf, len, "%s", scale == 1.0 && strcmp(unit, s->unit ? s->unit : "") == 0
+                                       ? "-" : dash(s->unit));
+        break;
     default: nm__format(buf, len, "%s", dash(s->where)); break;
     }
 }
@@ -444,6 +468,13 @@ static void delay_cell(const list_ctx *c, int row, int col, char *buf, size_t le
     }
 }
 
+/* --version: "nm 0.8.0 (runtime 0.8.0), model decay, sha256:...". */
+static void print_version(const nm_model *m)
+{
+    printf("nm %s (runtime %s), model %s, %s\n", m->nm_version ? m->nm_version : "?",
+           nm_runtime_version(), m->name, m->hash ? m->hash : "");
+}
+
 static int print_list(const nm_model *m, const nm_sim *sim)
 {
     int most = m->n_signal > m->n_param ? m->n_signal : m->n_param;
@@ -457,34 +488,38 @@ static int print_list(const nm_model *m, const nm_sim *sim)
     printf("model %s%s%s\n", m->name, m->title && m->title[0] ? ": " : "", m->title ? m->title : "");
     if (m->source && m->source[0])
         printf("source %s\n", m->source);
+    print_version(m);
 
-    static const char *const param_head[] = {"name", "value", "unit", "bounds", "where", "doc"};
+    /* Values in the units the model declares them in; SI beside them where
+     * that differs (CSV and .npy are SI). */
+    static const char *const param_head[] = {"name", "value", "unit", "bounds", "SI", "where",
+                                             "doc"};
     int n = 0; /* an array is one row (its element 0) */
     for (int i = 0; i < m->n_param; i++)
         if (m->params[i].element == 0)
             idx[n++] = i;
     c.idx = idx;
-    print_table("params", param_head, 6, n, param_cell, &c);
+    print_table("params", param_head, 7, n, param_cell, &c);
 
-    static const char *const io_head[] = {"name", "unit", "where"};
+    static const char *const io_head[] = {"name", "unit", "SI", "where"};
     n = 0;
     for (int i = 0; i < m->n_signal; i++)
         if (m->signals[i].kind == NM_SIGNAL_INPUT)
             idx[n++] = i;
     c.idx = idx;
-    print_table("inputs", io_head, 3, n, signal_cell_nokind, &c);
+    print_table("inputs", io_head, 4, n, signal_cell_nokind, &c);
     n = 0;
     for (int i = 0; i < m->n_output; i++)
         if (m->signals[m->outputs[i]].element == 0)
             idx[n++] = m->outputs[i];
-    print_table("outputs", io_head, 3, n, signal_cell_nokind, &c);
+    print_table("outputs", io_head, 4, n, signal_cell_nokind, &c);
 
-    static const char *const sig_head[] = {"name", "kind", "unit", "where"};
+    static const char *const sig_head[] = {"name", "kind", "unit", "SI", "where"};
     n = 0;
     for (int i = 0; i < m->n_signal; i++)
         if (m->signals[i].element == 0)
             idx[n++] = i;
-    print_table("signals", sig_head, 4, n, signal_cell, &c);
+    print_table("signals", sig_head, 5, n, signal_cell, &c);
 
     static const char *const exp_head[] = {"name", "kind", "of", "duration", "sample"};
     print_table("experiments", exp_head, 5, m->n_experiment, experiment_cell, &c);
@@ -737,8 +772,9 @@ int nm__cli_configure(nm_sim *sim, int argc, char **argv, nm__cli_own *own)
         return 1;
     }
     int rc = parse_args(argc, argv, &cli, own);
-    if (rc == 0 && cli.help)
-        rc = usage_error("--help goes before the sub-command (see %s --help)", argv[0]);
+    if (rc == 0 && (cli.help || cli.version))
+        rc = usage_error("%s goes before the sub-command (see %s %s)",
+                         cli.help ? "--help" : "--version", argv[0], cli.help ? "--help" : "--version");
     if (rc == 0 && (cli.list || cli.out || cli.record))
         rc = usage_error("--list, --out and --record apply to runs, not to sub-commands");
     if (rc == 0)
@@ -795,8 +831,11 @@ int nm_main(int argc, char **argv, const nm_model *model)
     }
     if ((rc = parse_args(argc, argv, &cli, NULL)))
         goto done;
-    if (cli.help) {
-        print_help(model);
+    if (cli.help || cli.version) {
+        if (cli.help)
+            print_help(model);
+        else
+            print_version(model);
         rc = 0;
         goto done;
     }
@@ -825,7 +864,9 @@ int nm_main(int argc, char **argv, const nm_model *model)
     }
     size_t out_len = cli.out != NULL ? strlen(cli.out) : 0;
     int npy = out_len > 4 && strcmp(cli.out + out_len - 4, ".npy") == 0;
-    nm_sink sink = npy ? nm_npy_sink(out) : nm_csv_sink(out);
+    /* .npy's header has no room for more than the fields (NumPy reads no
+     * other keys): only the CSV names its provenance. */
+    nm_sink sink = npy ? nm_npy_sink(out) : nm_csv_sink_model(out, model);
     struct sigaction old_actions[2];
     catch_stop_signals(old_actions);
     sim->stop = &stop_signal;

@@ -78,6 +78,15 @@ static const char *state_name(const nm_model *m, int i, char *buf, size_t len)
 
 /* ------------------------------------------------------------ commands */
 
+/* One row of `equilibrium`: signal i's value v in SI and in its declared unit. */
+static void print_rest_row(const nm_model *m, int i, const char *kind, double v)
+{
+    double scale;
+    const char *unit = nm__signal_shown(&m->signals[i], &scale);
+    printf("%s,%s,%.17g,%s,%.17g,%s\n", m->signals[i].name, kind, v, m->signals[i].unit,
+           v / scale, unit);
+}
+
 static int cmd_equilibrium(nm_sim *sim)
 {
     const nm_model *m = sim->model;
@@ -95,15 +104,14 @@ static int cmd_equilibrium(nm_sim *sim)
         printf("# equilibrium of %s%s%s, inputs held at their t = 0 values: residual %.3g 1/s\n",
                m->name, sim->experiment >= 0 ? ", experiment " : "",
                sim->experiment >= 0 ? m->experiments[sim->experiment].name : "", at.residual);
-        printf("name,kind,value,unit\n");
+        /* SI, then in the unit each is declared in */
+        printf("name,kind,value,unit,declared_value,declared_unit\n");
         for (int i = 0; i < m->n_state; i++)
-            printf("%s,state,%.17g,%s\n", m->signals[i].name, x[i], m->signals[i].unit);
+            print_rest_row(m, i, "state", x[i]);
         for (int i = 0; i < m->n_input; i++)
-            printf("%s,input,%.17g,%s\n", m->signals[m->n_state + i].name, u[i],
-                   m->signals[m->n_state + i].unit);
+            print_rest_row(m, m->n_state + i, "input", u[i]);
         for (int k = 0; k < m->n_output; k++)
-            printf("%s,output,%.17g,%s\n", m->signals[m->outputs[k]].name, y[m->outputs[k]],
-                   m->signals[m->outputs[k]].unit);
+            print_rest_row(m, m->outputs[k], "output", y[m->outputs[k]]);
     }
     free(x);
     free(u);
@@ -206,7 +214,9 @@ static int cmd_linearise(nm_sim *sim, const an_args *a)
         print_matrix_csv("C", m, lin->C, lin->p, lin->n, lin->outputs, 2, NULL, 0);
         print_matrix_csv("D", m, lin->D, lin->p, lin->m, lin->outputs, 2, lin->inputs, 1);
     } else {
-        printf("{\n  \"model\": \"%s\",\n  \"residual\": %.6g,\n  \"rest\": ", m->name,
+        printf("{\n  ");
+        nm__json_provenance(stdout, m);
+        printf(",\n  \"model\": \"%s\",\n  \"residual\": %.6g,\n  \"rest\": ", m->name,
                lin->rest.residual);
         nm__rest_json(stdout, m, &lin->rest);
         printf(",\n  \"pade_order\": %d,\n", lin->pade_order);
@@ -751,7 +761,9 @@ static int cmd_forcefield(nm_sim *sim, const an_args *a)
         int json = a->opt[AN_FORMAT] != NULL && strcmp(a->opt[AN_FORMAT], "json") == 0;
         const double *fc = F + (size_t)(c * N + c) * 3;
         if (json) {
-            printf("{\n  \"point\": \"%s\", \"steps\": %d, \"range\": %.17g, \"plane\": [",
+            printf("{\n  ");
+            nm__json_provenance(stdout, m);
+            printf(",\n  \"point\": \"%s\", \"steps\": %d, \"range\": %.17g, \"plane\": [",
                    point, N, range);
             json_numbers(u, 3, ", ");
             json_numbers(v, 3, "],\n");

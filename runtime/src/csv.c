@@ -1,5 +1,6 @@
 /*
- * The CSV sink: "t,a,b", "# units: s,ua,ub", then rows of %.17g. Rows are
+ * The CSV sink: "t,a,b", "# units: s,ua,ub", (with a model) "# nm 0.8.0,
+ * model NAME, sha256:...", then rows of %.17g. Rows are
  * flushed as they are computed (the first at once, then every
  * NM_FLUSH_PERIOD of wall time), so a long run into a file or a pipe shows
  * progress and one that stops early leaves whole lines.
@@ -12,6 +13,7 @@ typedef struct nm_csv {
     FILE *f;
     int n;
     double last_flush;
+    const nm_model *model;  /* names what produced the rows in a third row; NULL: none */
 } nm_csv;
 
 static nm_status csv_begin(void *ctx, int n, const char *const *names, const char *const *units)
@@ -26,6 +28,11 @@ static nm_status csv_begin(void *ctx, int n, const char *const *names, const cha
     for (int k = 0; k <= n; k++)
         fprintf(csv->f, "%s%s", k ? "," : "", units[k]);
     fputc('\n', csv->f);
+    if (csv->model != NULL) { /* after the units, which readers find on line 2 */
+        char row[512];
+        nm__provenance_row(row, sizeof row, csv->model);
+        fprintf(csv->f, "%s\n", row);
+    }
     return ferror(csv->f) ? NM_ERR_IO : NM_OK;
 }
 
@@ -53,7 +60,7 @@ static nm_status csv_end(void *ctx)
     return failed ? NM_ERR_IO : NM_OK;
 }
 
-nm_sink nm_csv_sink(FILE *f)
+nm_sink nm_csv_sink_model(FILE *f, const nm_model *model)
 {
     nm_sink sink = {NULL, csv_begin, csv_row, csv_end};
     nm_csv *csv = malloc(sizeof *csv);
@@ -61,7 +68,13 @@ nm_sink nm_csv_sink(FILE *f)
         csv->f = f;
         csv->n = 0;
         csv->last_flush = -1.0;
+        csv->model = model;
     }
     sink.ctx = csv; /* NULL: every callback reports NM_ERR_MEMORY */
     return sink;
+}
+
+nm_sink nm_csv_sink(FILE *f)
+{
+    return nm_csv_sink_model(f, NULL);
 }

@@ -256,6 +256,8 @@ static void send_schema(nm_lcm_sink *ls, double t)
         s.model = (char *)(m->name ? m->name : "");
         s.title = (char *)(m->title ? m->title : "");
         s.source = (char *)(m->source ? m->source : "");
+        s.nm_version = (char *)(m->nm_version ? m->nm_version : "");
+        s.model_hash = (char *)(m->hash ? m->hash : "");
         s.experiment = ls->experiment;
         s.rate = ls->sample > 0.0 ? 1.0 / (ls->sample * ls->every) : 0.0;
         s.t_end = ls->t_end;

@@ -201,6 +201,22 @@ void nm__dim_mismatch(const nm_model *model, char *buf, size_t len, const char *
                       const double have[NM_NDIM], const char *who,
                       const char *need_unit, const double need[NM_NDIM]);
 
+/* The unit a param or signal is shown in to people (--list, messages,
+ * analyses): its declared unit, with *scale the SI value of one of it
+ * (value shown = SI / *scale); the SI unit and 1 when the table has none
+ * (hand-written tables leave decl_unit NULL). */
+const char *nm__param_shown(const nm_param_info *p, double *scale);
+const char *nm__signal_shown(const nm_signal_info *s, double *scale);
+
+/* What produced an output, as one JSON member without a newline or comma:
+ * "provenance": {"nm": "0.8.0", "runtime": "0.8.0", "model": "decay",
+ * "model_hash": "sha256:..."} (nm: the nmc that generated m; runtime: this
+ * libnmrt). Every JSON the simulator writes carries it. */
+void nm__json_provenance(FILE *out, const nm_model *m);
+/* "# nm 0.8.0, model decay, sha256:..." (no newline) into buf: the comment
+ * row that names what produced a CSV. */
+void nm__provenance_row(char *buf, size_t len, const nm_model *m);
+
 /* Every param finite and within its declared bounds (computed defaults and
  * experiments' values included), else NM_ERR_BOUNDS naming the first that is
  * not, its value, bounds, declaration and where the value came from. */

@@ -75,6 +75,21 @@ __attribute__((used, section(".nm_abi")))
 #endif
 const char nm__abi_tag[] = "nm model abi " NM_STR(NM_ABI_VERSION);
 
+const char *nm_runtime_version(void)
+{
+    return NM_RUNTIME_VERSION; /* the project's version: runtime/CMakeLists.txt */
+}
+
+const char *nm_sim_model_version(const nm_sim *sim)
+{
+    return sim != NULL && sim->model->nm_version != NULL ? sim->model->nm_version : "";
+}
+
+const char *nm_sim_model_hash(const nm_sim *sim)
+{
+    return sim != NULL && sim->model->hash != NULL ? sim->model->hash : "";
+}
+
 nm_sim *nm_sim_create(const nm_model *model)
 {
     if (model == NULL || model->abi != NM_ABI_VERSION)
@@ -198,12 +213,14 @@ static int find_params(nm_sim *sim, const char *name, int *count, int *stride)
     return i;
 }
 
-/* A param's unit for messages: nothing for a dimensionless one. */
-static const char *unit_suffix(const nm_param_info *info, char *buf, size_t len)
+/* A param's declared unit for messages, *scale the SI value of one of it:
+ * nothing for a dimensionless one. */
+static const char *unit_suffix(const nm_param_info *info, double *scale, char *buf, size_t len)
 {
-    if (info->unit == NULL || info->unit[0] == '\0' || strcmp(info->unit, "1") == 0)
+    const char *unit = nm__param_shown(info, scale);
+    if (unit[0] == '\0' || strcmp(unit, "1") == 0)
         return "";
-    nm__format(buf, len, " %s", info->unit);
+    nm__format(buf, len, " %s", unit);
     return buf;
 }
 
@@ -218,10 +235,12 @@ nm_status nm_sim_set(nm_sim *sim, const char *name, double value)
     const nm_param_info *info = &sim->model->params[i];
     if (!isfinite(value))
         return nm__fail(sim, NM_ERR_USAGE, "value %g of %s is not a finite number", value, name);
-    if (value < info->lo || value > info->hi) {
+    if (value < info->lo || value > info->hi) { /* in the unit it is declared in */
         char unit[96];
+        double k;
+        const char *u = unit_suffix(info, &k, unit, sizeof unit);
         return nm__fail(sim, NM_ERR_BOUNDS, "value %g of %s is outside its bounds [%g, %g]%s",
-                        value, name, info->lo, info->hi, unit_suffix(info, unit, sizeof unit));
+                        value / k, name, info->lo / k, info->hi / k, u);
     }
     for (int k = 0; k < count; k++) { /* an array's name: every element */
         sim->user_given[i + k * stride] = 1;
@@ -280,8 +299,9 @@ nm_status nm_sim_set_text(nm_sim *sim, const char *assignment)
         goto done;
     /* A bare number is SI; a written unit must have the param's dimension. */
     if (has_unit && !nm__same_dim(dim, info->dim)) {
-        nm__dim_mismatch(sim->model, sim->error, sizeof sim->error, text, dim, name, info->unit,
-                         info->dim);
+        double k;
+        nm__dim_mismatch(sim->model, sim->error, sizeof sim->error, text, dim, name,
+                         nm__param_shown(info, &k), info->dim);
         st = NM_ERR_UNIT;
         goto done;
     }
@@ -574,13 +594,15 @@ nm_status nm__check_params(nm_sim *sim)
                                e->base ? "variant" : "experiment", e->name);
         }
         char unit[96];
-        const char *u = unit_suffix(info, unit, sizeof unit);
+        double k;
+        const char *u = unit_suffix(info, &k, unit, sizeof unit);
         if (!isfinite(v))
             return nm__fail(sim, NM_ERR_BOUNDS, "param %s (%s, %s) is %g, not a finite number",
                             info->name, info->where ? info->where : "?", from, v);
         return nm__fail(sim, NM_ERR_BOUNDS,
-                        "param %s = %g%s (%s, %s) is outside its bounds [%g, %g]%s", info->name, v,
-                        u, info->where ? info->where : "?", from, info->lo, info->hi, u);
+                        "param %s = %g%s (%s, %s) is outside its bounds [%g, %g]%s", info->name,
+                        v / k, u, info->where ? info->where : "?", from, info->lo / k,
+                        info->hi / k, u);
     }
     return NM_OK;
 }

@@ -191,3 +191,22 @@ int nm__signal_index(const nm_model *model, const char *name)
             return i;
     return -1;
 }
+
+/* A model's provenance strings: "" for a table that has none. */
+static const char *or_empty(const char *s)
+{
+    return s != NULL ? s : "";
+}
+
+void nm__json_provenance(FILE *out, const nm_model *m)
+{
+    fprintf(out, "\"provenance\": {\"nm\": \"%s\", \"runtime\": \"%s\", \"model\": \"%s\", "
+            "\"model_hash\": \"%s\"}", or_empty(m->nm_version), nm_runtime_version(), m->name,
+            or_empty(m->hash));
+}
+
+void nm__provenance_row(char *buf, size_t len, const nm_model *m)
+{
+    nm__format(buf, len, "# nm %s, model %s, %s", or_empty(m->nm_version), m->name,
+               or_empty(m->hash));
+}

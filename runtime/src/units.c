@@ -285,3 +285,24 @@ nm_status nm_parse_quantity(const nm_model *model, const char *text, double *si,
         memcpy(dim, d, sizeof d);
     return NM_OK;
 }
+
+/* The declared unit of a row, or its SI unit where it has none. */
+static const char *shown(const char *unit, const char *decl_unit, double decl_scale, double *scale)
+{
+    if (decl_unit == NULL || decl_unit[0] == '\0' || !(decl_scale > 0.0) || !isfinite(decl_scale)) {
+        *scale = 1.0;
+        return unit != NULL ? unit : "";
+    }
+    *scale = decl_scale;
+    return decl_unit;
+}
+
+const char *nm__param_shown(const nm_param_info *p, double *scale)
+{
+    return shown(p->unit, p->decl_unit, p->decl_scale, scale);
+}
+
+const char *nm__signal_shown(const nm_signal_info *s, double *scale)
+{
+    return shown(s->unit, s->decl_unit, s->decl_scale, scale);
+}

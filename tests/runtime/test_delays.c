@@ -9,9 +9,9 @@
 
 /* One state, one delay of it with T = p[0]. */
 static const nm_param_info line_params[] = {
-    {"T", "s", {0, 0, 1, 0, 0, 0, 0}, 0.0, HUGE_VAL, "", "line.nm:2", 0, 0, 0, 0, 0},
+    {"T", "s", {0, 0, 1, 0, 0, 0, 0}, 0.0, HUGE_VAL, "", "line.nm:2", 0, 0, 0, 0, 0, NULL, 0},
 };
-static const nm_signal_info line_signals[] = {{"x", "1", NM_SIGNAL_STATE, "line.nm:3", 0, 0, 0, 0, 0}};
+static const nm_signal_info line_signals[] = {{"x", "1", NM_SIGNAL_STATE, "line.nm:3", 0, 0, 0, 0, 0, NULL, 0}};
 static const nm_delay_info line_delays[] = {{"delay(x, T)", "line.nm:4", 0, 0, NULL, 1.0, 0, 0, NULL, 0, NULL, NULL}};
 
 static void line_defaults(double *p, const unsigned char *given)

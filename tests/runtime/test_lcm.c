@@ -25,13 +25,13 @@
 /* x' = k (u - x), x(0) = 0; u an input bound to 1 (live-overridable), k a
  * param in [0, 10], k2 = 2 k derived, T a delay-free param. Recorded: x, u. */
 static const nm_param_info lag_params[] = {
-    {"k", "1/s", {0, 0, -1, 0, 0, 0, 0}, 0.0, 10.0, "rate", "lag.nm:2", 0, 0, 0, 0, 0},
-    {"k2", "1/s", {0, 0, -1, 0, 0, 0, 0}, -HUGE_VAL, HUGE_VAL, "2 k", "lag.nm:3", 0, 0, 0, 0, 0},
+    {"k", "1/s", {0, 0, -1, 0, 0, 0, 0}, 0.0, 10.0, "rate", "lag.nm:2", 0, 0, 0, 0, 0, NULL, 0},
+    {"k2", "1/s", {0, 0, -1, 0, 0, 0, 0}, -HUGE_VAL, HUGE_VAL, "2 k", "lag.nm:3", 0, 0, 0, 0, 0, NULL, 0},
 };
 static const nm_signal_info lag_signals[] = {
-    {"x", "1", NM_SIGNAL_STATE, "lag.nm:5", 0, 0, 0, 0, 0},
-    {"u", "1", NM_SIGNAL_INPUT, "lag.nm:4", 0, 0, 0, 0, 0},
-    {"k2x", "1/s", NM_SIGNAL_LET, "lag.nm:6", 0, 0, 0, 0, 0},
+    {"x", "1", NM_SIGNAL_STATE, "lag.nm:5", 0, 0, 0, 0, 0, NULL, 0},
+    {"u", "1", NM_SIGNAL_INPUT, "lag.nm:4", 0, 0, 0, 0, 0, NULL, 0},
+    {"k2x", "1/s", NM_SIGNAL_LET, "lag.nm:6", 0, 0, 0, 0, 0, NULL, 0},
 };
 static const int lag_outputs[] = {0, 1, 2};
 

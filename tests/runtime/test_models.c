@@ -57,10 +57,10 @@ static double no_break(const nm_eval *ev, double t)
 /* ---------------------------------------------------------------- decay */
 
 static const nm_param_info decay_params[] = {
-    {"k", "1/s", DIM(0, 0, -1, 0), 0.0, HUGE_VAL, "decay rate", "decay.nm:3", 0, 0, 0, 0, 0},
+    {"k", "1/s", DIM(0, 0, -1, 0), 0.0, HUGE_VAL, "decay rate", "decay.nm:3", 0, 0, 0, 0, 0, NULL, 0},
 };
 static const nm_signal_info decay_signals[] = {
-    {"x", "1", NM_SIGNAL_STATE, "decay.nm:7", 0, 0, 0, 0, 0},
+    {"x", "1", NM_SIGNAL_STATE, "decay.nm:7", 0, 0, 0, 0, 0, NULL, 0},
 };
 
 static void decay_defaults(double *p, const unsigned char *given)
@@ -102,10 +102,10 @@ const nm_model nm_test_decay = {
 /* ----------------------------------------------------------------- step */
 
 static const nm_signal_info step_signals[] = {
-    {"x", "1", NM_SIGNAL_STATE, "step.nm:5", 0, 0, 0, 0, 0},
-    {"z", "1", NM_SIGNAL_STATE, "step.nm:6", 0, 0, 0, 0, 0},
-    {"u", "1", NM_SIGNAL_INPUT, "step.nm:3", 0, 0, 0, 0, 0},
-    {"w", "1", NM_SIGNAL_INPUT, "step.nm:4", 0, 0, 0, 0, 0},
+    {"x", "1", NM_SIGNAL_STATE, "step.nm:5", 0, 0, 0, 0, 0, NULL, 0},
+    {"z", "1", NM_SIGNAL_STATE, "step.nm:6", 0, 0, 0, 0, 0, NULL, 0},
+    {"u", "1", NM_SIGNAL_INPUT, "step.nm:3", 0, 0, 0, 0, 0, NULL, 0},
+    {"w", "1", NM_SIGNAL_INPUT, "step.nm:4", 0, 0, 0, 0, 0, NULL, 0},
 };
 static const int step_outputs[] = {0, 1, 2, 3};
 
@@ -168,8 +168,8 @@ const nm_model nm_test_step = {
 /* --------------------------------------------------------------- blowup */
 
 static const nm_signal_info blowup_signals[] = {
-    {"x", "1", NM_SIGNAL_STATE, "blowup.nm:3", 0, 0, 0, 0, 0},
-    {"y", "1", NM_SIGNAL_STATE, "blowup.nm:4", 0, 0, 0, 0, 0},
+    {"x", "1", NM_SIGNAL_STATE, "blowup.nm:3", 0, 0, 0, 0, 0, NULL, 0},
+    {"y", "1", NM_SIGNAL_STATE, "blowup.nm:4", 0, 0, 0, 0, 0, NULL, 0},
 };
 
 static void blowup_initial(const nm_eval *ev, double *x0)
@@ -211,21 +211,21 @@ const nm_model nm_test_blowup = {
 enum { P_m, P_L, P_g, P_Kp, P_Kd, P_tau, P_Kp_total, N_PARAM };
 
 static const nm_param_info pendulum_params[] = {
-    {"m", "kg", DIM(0, 1, 0, 0), 0.0, HUGE_VAL, "", "pendulum.nm:3", 0, 0, 0, 0, 0},
-    {"L", "m", DIM(1, 0, 0, 0), 0.0, HUGE_VAL, "", "pendulum.nm:4", 0, 0, 0, 0, 0},
-    {"g", "m/s^2", DIM(1, 0, -2, 0), -HUGE_VAL, HUGE_VAL, "", "pendulum.nm:5", 0, 0, 0, 0, 0},
-    {"Kp", "N*m/rad", DIM(2, 1, -2, 0), 0.0, 3000.0, "reflex stiffness", "pendulum.nm:6", 0, 0, 0, 0, 0},
-    {"Kd", "N*m*s/rad", DIM(2, 1, -1, 0), 0.0, 1000.0, "", "pendulum.nm:7", 0, 0, 0, 0, 0},
-    {"tau", "s", DIM(0, 0, 1, 0), 0.0, 1.0, "loop delay", "pendulum.nm:8", 0, 0, 0, 0, 0},
+    {"m", "kg", DIM(0, 1, 0, 0), 0.0, HUGE_VAL, "", "pendulum.nm:3", 0, 0, 0, 0, 0, NULL, 0},
+    {"L", "m", DIM(1, 0, 0, 0), 0.0, HUGE_VAL, "", "pendulum.nm:4", 0, 0, 0, 0, 0, NULL, 0},
+    {"g", "m/s^2", DIM(1, 0, -2, 0), -HUGE_VAL, HUGE_VAL, "", "pendulum.nm:5", 0, 0, 0, 0, 0, NULL, 0},
+    {"Kp", "N*m/rad", DIM(2, 1, -2, 0), 0.0, 3000.0, "reflex stiffness", "pendulum.nm:6", 0, 0, 0, 0, 0, NULL, 0},
+    {"Kd", "N*m*s/rad", DIM(2, 1, -1, 0), 0.0, 1000.0, "", "pendulum.nm:7", 0, 0, 0, 0, 0, NULL, 0},
+    {"tau", "s", DIM(0, 0, 1, 0), 0.0, 1.0, "loop delay", "pendulum.nm:8", 0, 0, 0, 0, 0, "ms", 1e-3},
     {"Kp_total", "N*m/rad", DIM(2, 1, -2, 0), -HUGE_VAL, HUGE_VAL, "Kp plus gravity",
-     "pendulum.nm:9", 0, 0, 0, 0, 0},
+     "pendulum.nm:9", 0, 0, 0, 0, 0, NULL, 0},
 };
 
 static const nm_signal_info pendulum_signals[] = {
-    {"theta", "rad", NM_SIGNAL_STATE, "pendulum.nm:13", 0, 0, 0, 0, 0},
-    {"omega", "rad/s", NM_SIGNAL_STATE, "pendulum.nm:14", 0, 0, 0, 0, 0},
-    {"push", "N*m", NM_SIGNAL_INPUT, "pendulum.nm:11", 0, 0, 0, 0, 0},
-    {"reflex", "N*m", NM_SIGNAL_LET, "pendulum.nm:16", 0, 0, 0, 0, 0},
+    {"theta", "rad", NM_SIGNAL_STATE, "pendulum.nm:13", 0, 0, 0, 0, 0, NULL, 0},
+    {"omega", "rad/s", NM_SIGNAL_STATE, "pendulum.nm:14", 0, 0, 0, 0, 0, NULL, 0},
+    {"push", "N*m", NM_SIGNAL_INPUT, "pendulum.nm:11", 0, 0, 0, 0, 0, NULL, 0},
+    {"reflex", "N*m", NM_SIGNAL_LET, "pendulum.nm:16", 0, 0, 0, 0, 0, NULL, 0},
 };
 static const int pendulum_outputs[] = {0, 3};
 
@@ -307,7 +307,7 @@ const nm_model nm_test_pendulum = {
 /* ------------------------------------------------------------ stateless */
 
 static const nm_signal_info stateless_signals[] = {
-    {"y", "1", NM_SIGNAL_OUTPUT, "stateless.nm:2", 0, 0, 0, 0, 0},
+    {"y", "1", NM_SIGNAL_OUTPUT, "stateless.nm:2", 0, 0, 0, 0, 0, NULL, 0},
 };
 static const int stateless_outputs[] = {0};
 

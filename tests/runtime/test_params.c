@@ -171,7 +171,7 @@ static const nm_param_info bounded_params[] = {
     {.name = "k2", .unit = "1/s", .dim = {0, 0, -1, 0, 0, 0, 0}, .lo = 0.0, .hi = 10.0, .doc = "",
      .where = "b.nm:3"},
 };
-static const nm_signal_info bounded_signals[] = {{"x", "1", NM_SIGNAL_STATE, "b.nm:4", 0, 0, 0, 0, 0}};
+static const nm_signal_info bounded_signals[] = {{"x", "1", NM_SIGNAL_STATE, "b.nm:4", 0, 0, 0, 0, 0, NULL, 0}};
 static const nm_setting fast_set[] = {{0, 20.0}};
 static const nm_experiment bounded_experiments[] = {
     {"ok", NULL, 1.0, 0.1, 0, NULL, 0, NULL},
@@ -275,8 +275,8 @@ static const nm_param_info array_params[] = {
      .first = 3},
 };
 static const nm_signal_info array_signals[] = {
-    {"u.x", "1", NM_SIGNAL_STATE, "a.nm:3", 3, 1, 0, 2, 0},
-    {"u.r", "1", NM_SIGNAL_STATE, "a.nm:4", 3, 1, 1, 2, 0},
+    {"u.x", "1", NM_SIGNAL_STATE, "a.nm:3", 3, 1, 0, 2, 0, NULL, 0},
+    {"u.r", "1", NM_SIGNAL_STATE, "a.nm:4", 3, 1, 1, 2, 0, NULL, 0},
 };
 static const double array_scale[] = {1.0, 2.0};
 static const int array_delay_states[] = {0};

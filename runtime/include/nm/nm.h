@@ -84,6 +84,12 @@ typedef struct nm_param_info {
      * expands such rows (nm_sim_model): each element's row keeps these
      * fields and has its element. */
     int count, split, first, stride, element;
+    /* The unit its declaration is written in, for people (--list, messages,
+     * analyses): the text as written ("pps/nA", "ms") and the SI value of one
+     * of it, so that the value shown is SI / decl_scale. Without a declared
+     * unit the SI one and 1; NULL or 0 (hand-written tables): the SI unit. */
+    const char *decl_unit;
+    double decl_scale;
 } nm_param_info;
 
 /** What a signal is; states come first in nm_model.signals. */
@@ -101,6 +107,8 @@ typedef struct nm_signal_info {
     nm_signal_kind kind;
     const char *where;       /* "file.nm:LINE" of its declaration */
     int count, split, first, stride, element; /* as for nm_param_info */
+    const char *decl_unit;   /* as for nm_param_info: a state's `: mV`, an input's unit */
+    double decl_scale;
 } nm_signal_info;
 
 /** One `set NAME = VALUE` of an experiment. */
@@ -201,7 +209,7 @@ typedef struct nm_jac_row {
 /** The layout of nm_model (and of the generated code that fills it): a model
  * is run only by a runtime of the same version. Raised with any change to
  * nm_model or to what generated code may call. */
-#define NM_ABI_VERSION 7
+#define NM_ABI_VERSION 8
 
 /** The model, filled in by generated code. Signals: states, inputs, lets, outputs. */
 typedef struct nm_model {
@@ -278,7 +286,18 @@ typedef struct nm_model {
     void (*sample_periods)(const double *p, double *T);
     /** next[i]: the value sampled state i takes at a sample time t, from (t, x). */
     void (*sample_next)(const nm_eval *ev, double t, const double *x, double *next);
+
+    /* Provenance, named by every output (CSV, JSON, LCM schema, --version). */
+    const char *nm_version;  /* the nmc version that generated the model ("0.8.0") */
+    /** "sha256:" and 64 hex digits: the SHA-256 of the generated C with these
+     * two strings left out, so it covers all the model is (its .nm file, the
+     * files it uses, std library, tables and data embedded; only base names
+     * of files appear) and changes with it, not with the machine or path. */
+    const char *hash;
 } nm_model;
+
+/** libnmrt's own version ("0.8.0"), to compare with a model's nm_version. */
+const char *nm_runtime_version(void);
 
 /* ----------------------------------------------- stimuli (for generated code) */
 
@@ -432,6 +451,10 @@ typedef struct nm_sink {
  */
 nm_sink nm_csv_sink(FILE *f);
 
+/** nm_csv_sink with a third row naming what produced the data (model not
+ * NULL): "# nm 0.8.0, model decay, sha256:..." (nm_version, name, hash). */
+nm_sink nm_csv_sink_model(FILE *f, const nm_model *model);
+
 /** A sink writing NumPy .npy (a structured array, one double field per
  * signal, named as in the CSV header, SI) to f, which must be seekable. */
 nm_sink nm_npy_sink(FILE *f);
@@ -453,6 +476,10 @@ nm_sim *nm_sim_create(const nm_model *model);
 void nm_sim_destroy(nm_sim *sim);
 /** The last failure's one-line reason ("" if none); owned by sim. */
 const char *nm_sim_error(const nm_sim *sim);
+/** The nm version that generated the simulation's model, and its hash
+ * (nm_model.nm_version, .hash); "" for a model that has none. */
+const char *nm_sim_model_version(const nm_sim *sim);
+const char *nm_sim_model_hash(const nm_sim *sim);
 
 /**
  * Select an experiment or variant by name (applies its settings, duration,
