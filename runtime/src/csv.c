@@ -28,7 +28,9 @@ static nm_status csv_begin(void *ctx, int n, const char *const *names, const cha
     for (int k = 0; k <= n; k++)
         fprintf(csv->f, "%s%s", k ? "," : "", units[k]);
     fputc('\n', csv->f);
-    if (csv->model != NULL) { /* after the units, which readers find on line 2 */
+    /* after the units, which readers find on line 2; a model table without
+     * a version (written by hand, not by nmc) has nothing to name */
+    if (csv->model != NULL && csv->model->nm_version != NULL) {
         char row[512];
         nm__provenance_row(row, sizeof row, csv->model);
         fprintf(csv->f, "%s\n", row);

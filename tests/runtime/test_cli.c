@@ -90,7 +90,10 @@ static void bad_flags(void **state)
     c = run(m, "--set", "Kp=5000", NULL);
     assert_usage_error(c, "error: value 5000 of Kp is outside its bounds [0, 3000] N*m/rad");
     c = run(m, "--set=tau=40 m", NULL);
-    assert_usage_error(c, "error: --set tau: 40 m is m (length), tau needs s (time)");
+    assert_usage_error(c, "error: --set tau: 40 m is m (length), tau needs ms (time)");
+    /* bounds in the unit tau is declared in (ms), whatever the unit typed */
+    c = run(m, "--set", "tau=2 s", NULL);
+    assert_usage_error(c, "error: value 2000 of tau is outside its bounds [0, 1000] ms");
     c = run(m, "--set", "Kq=1", NULL);
     assert_usage_error(c, "error: unknown param 'Kq' (did you mean 'Kp'?)");
     c = run(m, "--set", "tau=3 furlong", NULL);
@@ -132,13 +135,14 @@ static void csv_to_stdout(void **state)
                      "--record", "theta", NULL);
     assert_int_equal(c.rc, 0);
     assert_string_equal(c.err, "");
-    const char *head = "t,theta\n# units: s,rad\n0,0.02\n0.00050000000000000001,";
+    const char *head = "t,theta\n# units: s,rad\n# nm 0.8.0, model pendulum_reflex, "
+                       "sha256:0123456789abcdef\n0,0.02\n0.00050000000000000001,";
     if (strncmp(c.out, head, strlen(head)) != 0)
         fail_msg("stdout starts \"%.80s\"", c.out);
     int lines = 0;
     for (char *p = c.out; *p; p++)
         lines += *p == '\n';
-    assert_int_equal(lines, 2 + 5);
+    assert_int_equal(lines, 3 + 5);
     done(&c);
 
     /* the variant of the given experiment is accepted */
@@ -168,6 +172,7 @@ static void out_file(void **state)
     buf[n] = '\0';
     fclose(f);
     remove(path);
+    /* a model table without a version: no provenance row */
     assert_true(strncmp(buf, "t,x\n# units: s,1\n0,1\n0.5,0.3678", 31) == 0);
 }
 
@@ -194,12 +199,25 @@ static void list_and_help(void **state)
     assert_int_equal(c.rc, 0);
     assert_string_equal(c.err, "");
     assert_non_null(strstr(c.out, "model pendulum_reflex: Inverted pendulum"));
-    assert_non_null(strstr(c.out, "  tau       0.05    s          [0, 1]     pendulum.nm:8  loop delay\n"));
-    assert_non_null(strstr(c.out, "  Kp        1200    N*m/rad    [0, 3000]  pendulum.nm:6  reflex stiffness\n"));
+    char version[160];
+    snprintf(version, sizeof version, "nm 0.8.0 (runtime %s), model pendulum_reflex, "
+             "sha256:0123456789abcdef\n", nm_runtime_version());
+    assert_non_null(strstr(c.out, version));
+    /* in its declared unit, SI beside it; SI already: "-" */
+    assert_non_null(strstr(c.out, "  tau       50      ms         [0, 1000]  0.05 s  pendulum.nm:8  loop delay\n"));
+    assert_non_null(strstr(c.out, "  Kp        1200    N*m/rad    [0, 3000]  -       pendulum.nm:6  reflex stiffness\n"));
     assert_non_null(strstr(c.out, "  push_recovery *  experiment  -              3 s       0.001 s\n"));
     assert_non_null(strstr(c.out, "  slow             variant     push_recovery  3 s       0.001 s\n"));
     assert_null(strstr(c.out, " \n")); /* no trailing blanks */
     done(&c);
+
+    c = run(&nm_test_pendulum, "--version", NULL);
+    assert_int_equal(c.rc, 0);
+    assert_string_equal(c.out, version);
+    assert_string_equal(c.err, "");
+    done(&c);
+    c = run(&nm_test_pendulum, "eig", "--version", NULL);
+    assert_usage_error(c, "error: --version goes before the sub-command (see eig --version)");
 
     c = run(&nm_test_pendulum, "--bad", "--help", NULL);
     assert_usage_error(c, "error: unknown option '--bad' (see --help)");

@@ -573,7 +573,8 @@ static void another_publisher_is_warned(void **state)
     nm_schema_t other;
     memset(&other, 0, sizeof other);
     other.instance = 12345;
-    other.model = other.title = other.source = other.experiment = (char *)"";
+    other.model = other.title = other.source = other.nm_version = other.model_hash = other.experiment =
+        (char *)"";
     other.frame_channel = other.control_channel = other.event_channel = (char *)"";
     /* One of each (lcm-gen's copy, in on_schema, memcpy's from NULL for none). */
     char *text[1] = {(char *)"v"};

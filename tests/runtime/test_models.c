@@ -302,6 +302,7 @@ const nm_model nm_test_pendulum = {
     UNIT_TABLE,
     .param_defaults = pendulum_defaults, .initial = pendulum_initial, .rhs = pendulum_rhs,
     .signals_at = pendulum_signals_at, .next_break = pendulum_next_break,
+    .nm_version = "0.8.0", .hash = "sha256:0123456789abcdef",
 };
 
 /* ------------------------------------------------------------ stateless */

@@ -60,12 +60,12 @@ static void set_text(void **state)
     assert_near(nm_sim_param(sim, "Kp"), 1500.0, 1e-9);
 
     assert_int_equal(nm_sim_set_text(sim, "tau=40 m"), NM_ERR_UNIT);
-    assert_string_equal(nm_sim_error(sim), "40 m is m (length), tau needs s (time)");
+    assert_string_equal(nm_sim_error(sim), "40 m is m (length), tau needs ms (time)"); /* declared */
     assert_int_equal(nm_sim_set_text(sim, "Kp=3 kg*m"), NM_ERR_UNIT);
     assert_string_equal(nm_sim_error(sim),
                         "3 kg*m is kg*m, Kp needs N*m/rad (torque or energy)");
     assert_int_equal(nm_sim_set_text(sim, "tau=40 rad"), NM_ERR_UNIT);
-    assert_string_equal(nm_sim_error(sim), "40 rad is dimensionless, tau needs s (time)");
+    assert_string_equal(nm_sim_error(sim), "40 rad is dimensionless, tau needs ms (time)");
     assert_int_equal(nm_sim_set_text(sim, "tau=40 xyz"), NM_ERR_UNIT);
     assert_string_equal(nm_sim_error(sim), "unknown unit 'xyz' in '40 xyz'");
     assert_int_equal(nm_sim_set_text(sim, "Kp=5 kN*m/rad"), NM_ERR_BOUNDS);

@@ -137,7 +137,7 @@ static void reads_only_the_models_table(void **state)
     nm_sim *sim = nm_sim_create(&m);
     assert_non_null(sim);
     assert_int_equal(nm_sim_set_text(sim, "tau=40 m"), NM_ERR_UNIT);
-    assert_string_equal(nm_sim_error(sim), "40 m is m, tau needs s (duration)");
+    assert_string_equal(nm_sim_error(sim), "40 m is m, tau needs ms (duration)");
     nm_sim_destroy(sim);
 }
 

@@ -451,8 +451,9 @@ typedef struct nm_sink {
  */
 nm_sink nm_csv_sink(FILE *f);
 
-/** nm_csv_sink with a third row naming what produced the data (model not
- * NULL): "# nm 0.8.0, model decay, sha256:..." (nm_version, name, hash). */
+/** nm_csv_sink with a third row naming what produced the data: "# nm
+ * 0.8.0, model decay, sha256:..." (model's nm_version, name and hash; no row
+ * when model is NULL or has no nm_version). */
 nm_sink nm_csv_sink_model(FILE *f, const nm_model *model);
 
 /** A sink writing NumPy .npy (a structured array, one double field per
