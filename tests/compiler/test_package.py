@@ -9,6 +9,8 @@ import sys
 import zipfile
 from pathlib import Path
 
+import nmc
+
 REPO = Path(__file__).resolve().parents[2]
 
 
@@ -20,7 +22,7 @@ def test_an_installed_wheel_carries_the_language(tmp_path):
     pip = [sys.executable, "-m", "pip", "--disable-pip-version-check", "-q"]
     subprocess.run([*pip, "wheel", "--no-deps", "--no-build-isolation", "-w", str(tmp_path / "dist"),
                     str(src / "compiler")], check=True, capture_output=True, cwd=tmp_path)
-    (wheel,) = (tmp_path / "dist").glob("nmc-*.whl")
+    (wheel,) = (tmp_path / "dist").glob(f"nmc-{nmc.__version__}-*.whl")  # pyproject reads nmc's
     names = zipfile.ZipFile(wheel).namelist()
     assert "nmc/dsl/nm.lark" in names and "nmc/dsl/std/he2001.nm" in names
     subprocess.run([*pip, "install", "--no-deps", "--no-index", "--target", str(tmp_path / "site"),
@@ -39,4 +41,4 @@ def test_an_installed_wheel_carries_the_language(tmp_path):
     checked = run("-m", "nmc", "check", "m.nm")
     assert checked.returncode == 0, checked.stderr
     assert checked.stdout.startswith("m.nm: ok: model m")
-    assert run("-m", "nmc", "--version").stdout.startswith("nmc ")
+    assert run("-m", "nmc", "--version").stdout == f"nmc {nmc.__version__}\n"
