@@ -422,10 +422,12 @@ void nm__rest_warn(FILE *f, const nm_model *m, const nm_rest *r, const char *wha
     fprintf(f, "warning: %s at a rest %s%s", what, r->far ? "far from the initial state" : "",
             !r->settled ? "" : r->far ? ", found by a settling run"
             : "found by a settling run (KINSOL did not converge from the initial state)");
-    if (r->state >= 0)
+    if (r->state >= 0) { /* in the unit the state is declared in */
+        double k;
+        const char *unit = nm__signal_shown(&m->signals[r->state], &k);
         fprintf(f, ": %s moved from %.6g %s to %.6g %s (%.3g times its size)",
-                m->signals[r->state].name, r->from, m->signals[r->state].unit, r->to,
-                m->signals[r->state].unit, r->moved);
+                m->signals[r->state].name, r->from / k, unit, r->to / k, unit, r->moved);
+    }
     fputc('\n', f);
 }
 

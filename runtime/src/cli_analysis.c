@@ -78,18 +78,58 @@ static const char *state_name(const nm_model *m, int i, char *buf, size_t len)
 
 /* ------------------------------------------------------------ commands */
 
-/* One row of `equilibrium`: signal i's value v in SI and in its declared unit. */
-static void print_rest_row(const nm_model *m, int i, const char *kind, double v)
+/* n numbers as a JSON array (n < 0: one number, bare), NaN as null and -0
+ * as 0, then tail. */
+static void json_numbers(const double *v, int n, const char *tail)
 {
-    double scale;
-    const char *unit = nm__signal_shown(&m->signals[i], &scale);
-    printf("%s,%s,%.17g,%s,%.17g,%s\n", m->signals[i].name, kind, v, m->signals[i].unit,
-           v / scale, unit);
+    if (n >= 0)
+        printf("[");
+    for (int k = 0; k < (n < 0 ? 1 : n); k++) {
+        if (k)
+            printf(", ");
+        isfinite(v[k]) ? printf("%.17g", v[k] + 0.0) : printf("null");
+    }
+    printf("%s%s", n >= 0 ? "]" : "", tail);
 }
 
-static int cmd_equilibrium(nm_sim *sim)
+/* --format: *json from "json" or "csv" (json_default when not given); 0, or
+ * 2 after the message. */
+static int an_format(const an_args *a, int json_default, int *json)
+{
+    const char *f = a->opt[AN_FORMAT];
+    *json = f == NULL ? json_default : strcmp(f, "json") == 0;
+    if (f != NULL && !*json && strcmp(f, "csv") != 0)
+        return fail(2, "--format: expected json or csv, got '%s'", f);
+    return 0;
+}
+
+/* One value of `equilibrium`: signal i's value v in SI and in its declared
+ * unit, as a CSV row or (json) an element of "values" (first: the first one). */
+static void print_rest_row(const nm_model *m, int i, const char *kind, double v, int json,
+                           int first)
+{
+    double scale, shown;
+    const nm_signal_info *s = &m->signals[i];
+    const char *unit = nm__signal_shown(s, &scale);
+    if (!json) {
+        printf("%s,%s,%.17g,%s,%.17g,%s\n", s->name, kind, v, s->unit, v / scale, unit);
+        return;
+    }
+    printf("%s\n    {\"name\": \"%s\", \"kind\": \"%s\", \"value\": ", first ? "" : ",", s->name,
+           kind);
+    json_numbers(&v, -1, "");
+    printf(", \"unit\": \"%s\", \"declared\": {\"value\": ", s->unit);
+    shown = v / scale;
+    json_numbers(&shown, -1, "");
+    printf(", \"unit\": \"%s\"}}", unit);
+}
+
+static int cmd_equilibrium(nm_sim *sim, const an_args *a)
 {
     const nm_model *m = sim->model;
+    int json;
+    if (an_format(a, 0, &json))
+        return 2;
     nm_rest at;
     double *x = malloc(((size_t)m->n_state + 1) * sizeof *x);
     double *u = malloc(((size_t)m->n_input + 1) * sizeof *u);
@@ -101,17 +141,30 @@ static int cmd_equilibrium(nm_sim *sim)
         rc = fail(1, "%s", nm_sim_error(sim));
     else {
         nm__rest_warn(stderr, m, &at, "the analysis is");
-        printf("# equilibrium of %s%s%s, inputs held at their t = 0 values: residual %.3g 1/s\n",
-               m->name, sim->experiment >= 0 ? ", experiment " : "",
-               sim->experiment >= 0 ? m->experiments[sim->experiment].name : "", at.residual);
-        /* SI, then in the unit each is declared in */
-        printf("name,kind,value,unit,declared_value,declared_unit\n");
+        const char *exp = sim->experiment >= 0 ? m->experiments[sim->experiment].name : NULL;
+        if (json) {
+            printf("{\n  ");
+            nm__json_provenance(stdout, m);
+            printf(",\n  \"model\": \"%s\",\n  \"experiment\": %s%s%s,\n  \"residual\": %.6g,\n"
+                   "  \"rest\": ", m->name, exp ? "\"" : "", exp ? exp : "null", exp ? "\"" : "",
+                   at.residual);
+            nm__rest_json(stdout, m, &at);
+            printf(",\n  \"values\": [");
+        } else {
+            printf("# equilibrium of %s%s%s, inputs held at their t = 0 values: residual %.3g 1/s\n",
+                   m->name, exp ? ", experiment " : "", exp ? exp : "", at.residual);
+            /* SI, then in the unit each is declared in */
+            printf("name,kind,value,unit,declared_value,declared_unit\n");
+        }
         for (int i = 0; i < m->n_state; i++)
-            print_rest_row(m, i, "state", x[i]);
+            print_rest_row(m, i, "state", x[i], json, i == 0);
         for (int i = 0; i < m->n_input; i++)
-            print_rest_row(m, m->n_state + i, "input", u[i]);
+            print_rest_row(m, m->n_state + i, "input", u[i], json, m->n_state + i == 0);
         for (int k = 0; k < m->n_output; k++)
-            print_rest_row(m, m->outputs[k], "output", y[m->outputs[k]]);
+            print_rest_row(m, m->outputs[k], "output", y[m->outputs[k]], json,
+                           m->n_state + m->n_input + k == 0);
+        if (json)
+            printf("\n  ]\n}\n");
     }
     free(x);
     free(u);
@@ -200,11 +253,12 @@ static int cmd_linearise(nm_sim *sim, const an_args *a)
     int rc = linear_model(sim, a, &lin);
     if (rc)
         return rc;
-    int csv = a->opt[AN_FORMAT] != NULL && strcmp(a->opt[AN_FORMAT], "csv") == 0;
-    if (a->opt[AN_FORMAT] != NULL && !csv && strcmp(a->opt[AN_FORMAT], "json") != 0) {
+    int json;
+    if (an_format(a, 1, &json)) {
         nm_linear_free(lin);
-        return fail(2, "--format: expected json or csv, got '%s'", a->opt[AN_FORMAT]);
+        return 2;
     }
+    int csv = !json;
     int exact = lin->nd > 0 && lin->pade_order == 0;
     if (csv) {
         printf("# linearisation of %s at its equilibrium (residual %.3g 1/s)%s\n", m->name,
@@ -540,20 +594,6 @@ static int cmd_stiffness(nm_sim *sim, const an_args *a)
     return rc;
 }
 
-/* n numbers as a JSON array (n < 0: one number, bare), NaN as null and -0
- * as 0, then tail. */
-static void json_numbers(const double *v, int n, const char *tail)
-{
-    if (n >= 0)
-        printf("[");
-    for (int k = 0; k < (n < 0 ? 1 : n); k++) {
-        if (k)
-            printf(", ");
-        isfinite(v[k]) ? printf("%.17g", v[k] + 0.0) : printf("null");
-    }
-    printf("%s%s", n >= 0 ? "]" : "", tail);
-}
-
 /* A length option (a unit, or SI metres): > 0, finite. */
 static int length_option(const nm_model *m, const char *flag, const char *text, double *v)
 {
@@ -613,8 +653,11 @@ static int cmd_forcefield(nm_sim *sim, const an_args *a)
 {
     const nm_model *m = sim->model;
     const char *point = a->opt[AN_POINT];
+    int json;
     if (point == NULL)
         return fail(2, "forcefield needs --point NAME (a point of the model's bodies)");
+    if (an_format(a, 0, &json))
+        return 2;
     int pos[3], load[3];
     char name[512];
     for (int k = 0; k < 3; k++) {
@@ -758,7 +801,6 @@ static int cmd_forcefield(nm_sim *sim, const an_args *a)
         /* the full curl vector at the centre from K's antisymmetric part (dF/dp = -K) */
         double cv[3] = {-(K[2 * 3 + 1] - K[1 * 3 + 2]), -(K[0 * 3 + 2] - K[2 * 3 + 0]),
                         -(K[1 * 3 + 0] - K[0 * 3 + 1])};
-        int json = a->opt[AN_FORMAT] != NULL && strcmp(a->opt[AN_FORMAT], "json") == 0;
         const double *fc = F + (size_t)(c * N + c) * 3;
         if (json) {
             printf("{\n  ");
@@ -864,7 +906,7 @@ int nm__analysis_main(nm_sim *sim, int argc, char **argv)
         rc = fail(2, "%s: unexpected argument '%s'", cmd, a.pos[a.n_pos - 1]);
     if (rc == 0) {
         if (strcmp(cmd, "equilibrium") == 0)
-            rc = cmd_equilibrium(sim);
+            rc = cmd_equilibrium(sim, &a);
         else if (strcmp(cmd, "linearise") == 0 || strcmp(cmd, "linearize") == 0)
             rc = cmd_linearise(sim, &a);
         else if (strcmp(cmd, "eig") == 0)

@@ -3,6 +3,7 @@ models/ (in $NM_BUILD_DIR/models) and read their CSV output."""
 import io
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -28,7 +29,8 @@ class Run:
         names = lines[0].split(",")
         assert lines[1].startswith("# units: "), lines[1]
         units = lines[1][len("# units: "):].split(",")
-        body = "\n".join(lines[2:])
+        assert re.fullmatch(r"# nm \d+\.\d+\.\d+, model \w+, sha256:[0-9a-f]{64}", lines[2]), lines[2]
+        body = "\n".join(lines[3:])
         data = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2) if body else np.empty((0, len(names)))
         return names, units, data
 

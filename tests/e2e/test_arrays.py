@@ -6,6 +6,7 @@ graded argument (index, count), a connection into one element, a pathway
 from array to array (a delay per element), a delayed single value broadcast
 into an array, and reductions (sum, max) driving a state; reflex_pool_unrolled.nm
 is the same model with six instances."""
+import re
 import subprocess
 
 import numpy as np
@@ -83,9 +84,10 @@ def test_set_reaches_every_element_or_one(exes):
 def test_list_shows_an_array_once(exes):
     r = run_sim(exes[0], "--list")
     assert r.code == 0, r.stderr
-    rows = [line.split() for line in r.stdout.splitlines()]
+    rows = [re.split(r"\s{2,}", line.strip()) for line in r.stdout.splitlines()]
     gain = next(x for x in rows if x and x[0] == "m[0..2].ia_gain")
-    assert gain[1] == "2e-11..3.33333e-11"
+    # in the unit reflex_muscle declares it in (every element's row has it), SI beside
+    assert gain[1:5] == ["0.02..0.0333333", "nA/pps", "-", "2e-11..3.33333e-11 s*A"]
     assert not any(x and x[0].startswith("m[1]") for x in rows)
     assert "pathway X [3, one per instance]" in r.stdout
 
@@ -114,7 +116,10 @@ def test_lets_on_the_heap_give_the_same_run(tmp_path, monkeypatch):
     runs = []
     for name, c in (("stack", stack_c), ("heap", heap_c)):
         runs.append(run_sim(build(c, tmp_path / name), "--t-end", "0.5").stdout)
-    assert runs[0] == runs[1] and len(runs[0].splitlines()) == 503
+    # the same rows; the provenance rows differ in the hash only (other C)
+    stack, heap = (r.splitlines() for r in runs)
+    assert stack[:2] + stack[3:] == heap[:2] + heap[3:] and len(stack) == 504
+    assert re.sub("sha256:.*", "", stack[2]) == re.sub("sha256:.*", "", heap[2]) and stack[2] != heap[2]
     # and the heap's C compiles without a warning
     (tmp_path / "heap.c").write_text(heap_c)
     cflags = [f for f in runtime_link_flags() if f.startswith("-I")]
@@ -215,7 +220,7 @@ def test_the_rest_with_klu_is_the_rest_with_dense_lu(exes):
         r = run_sim(exes[0], "equilibrium", "--linsol", k)
         assert r.code == 0, r.stderr
         rows = [line.split(",") for line in r.stdout.splitlines()[2:]]
-        rest[k] = {name: float(value) for name, _, value, _ in rows}
+        rest[k] = {name: float(value) for name, _, value, *_ in rows}
     assert len(rest["klu"]) > 90
     for name, v in rest["dense"].items():
         assert rest["klu"][name] == pytest.approx(v, rel=1e-9, abs=1e-15), name

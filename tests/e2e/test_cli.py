@@ -70,7 +70,7 @@ def test_nmc_run_passes_arguments(tmp_path):
                           env={**__import__("os").environ, "XDG_CACHE_HOME": str(tmp_path)})
     assert proc.returncode == 0, proc.stderr
     rows = proc.stdout.splitlines()
-    assert rows[0] == "t,x" and len(rows) == 5
+    assert rows[0] == "t,x" and rows[2].startswith("# nm ") and len(rows) == 6
     assert float(rows[-1].split(",")[1]) == pytest.approx(np.exp(-2), rel=1e-5)
 
 

@@ -95,7 +95,7 @@ def _rest(sim, exe, *flags):
     out = sim(exe, "equilibrium", *flags)
     assert out.code == 0, out.stderr
     rows = [line.split(",") for line in out.stdout.splitlines()[2:]]
-    return {name: float(value) for name, kind, value, _ in rows if kind == "state"}
+    return {name: float(value) for name, kind, value, *_ in rows if kind == "state"}
 
 
 @pytest.mark.parametrize("exe", ["he2001_single", "he2001_pair", "stance", "pendulum_reflex"])

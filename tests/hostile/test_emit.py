@@ -301,8 +301,10 @@ def param_value(exe, name: str, setting: str):
     p = run([exe, "--set", setting, "--list"])
     if p.code != 0:
         return p.stderr.strip()
-    row = next(line.split() for line in p.stdout.splitlines() if line.startswith(f"  {name} "))
-    return float(row[1])
+    line = next(line for line in p.stdout.splitlines() if line.startswith(f"  {name} "))
+    # name, value, unit (declared), bounds, SI value and unit ("-": as declared), where
+    cells = re.split(r"\s{2,}", line.strip())
+    return float((cells[1] if cells[4] == "-" else cells[4]).split()[0])
 
 
 @pytest.mark.parametrize("unit, scale", UNITS)

@@ -47,7 +47,8 @@ def needs_netns():
 
 
 def csv_rows(path):
-    return [line for line in Path(path).read_text().splitlines()[2:] if line]
+    return [line for line in Path(path).read_text().splitlines()[2:]
+            if line and not line.startswith("#")]  # after the units: the provenance row
 
 
 def test_malformed_control_datagrams_are_rejected_and_the_run_goes_on(tmp_path):

@@ -124,10 +124,11 @@ def test_a_run_stopped_by_a_signal_keeps_its_rows_and_says_when(model, tmp_path,
         text = out.read_text()
         assert text.endswith("\n")
         lines = text.splitlines()
-        assert lines[1].startswith("# units: ") and len(lines) == 2 + rows
+        assert lines[1].startswith("# units: ") and lines[2].startswith("# nm ")
+        assert len(lines) == 3 + rows
         width = lines[0].count(",")
-        assert all(line.count(",") == width for line in lines[2:])
-        t = np.array([float(line.split(",")[0]) for line in lines[2:]])
+        assert all(line.count(",") == width for line in lines[3:])
+        t = np.array([float(line.split(",")[0]) for line in lines[3:]])
     assert t[-1] == pytest.approx(t_last, rel=1e-5)
     assert np.allclose(np.diff(t), 0.001)
 

@@ -26,5 +26,6 @@ def read_csv(path):
     """(names, rows as tuples of floats) of an nm CSV file."""
     lines = Path(path).read_text().splitlines()
     names = lines[0].split(",")
-    rows = [tuple(float(x) for x in line.split(",")) for line in lines[2:] if line]
+    rows = [tuple(float(x) for x in line.split(",")) for line in lines[2:]
+            if line and not line.startswith("#")]  # the units', then the provenance row
     return names, rows

@@ -167,7 +167,7 @@ def test_fuzzed_control_channel_under_the_sanitizers(tmp_path):
     for finding in ("Sanitizer", "runtime error", "LeakSanitizer"):
         assert finding not in err, err[-5000:]
     assert sim["code"] == 0, err[-5000:]
-    rows = [line for line in out.read_text().splitlines()[2:] if line]
+    rows = [line for line in out.read_text().splitlines()[2:] if line and not line.startswith("#")]
     assert len(rows) == round(T_END / SAMPLE) + 1
     assert all(len(r.split(",")) == 4 and "nan" not in r and "inf" not in r for r in rows)
     summary = re.search(r"live changes: (\d+) applied, (\d+) rejected", err)
