@@ -4,6 +4,7 @@ errors, real-time pacing, nm-monitor on a log, and a udpm:// session inside a
 private network namespace (ns_session.py): no traffic leaves the machine."""
 import json
 import os
+import re
 import sys
 import time
 
@@ -13,6 +14,7 @@ import pytest
 from conftest import BUILD, MONITOR, REPO, exe, read_csv, run
 import netns
 import nm  # the generated types (build/lcm/python)
+import nmc
 
 HE = "he2001_single"
 
@@ -45,6 +47,7 @@ def test_log_equals_csv_at_1khz_for_10s(tmp_path):
     assert len(schemas) >= 10  # at start and every simulated second
     s = schemas[0]
     assert s.model == HE and ["t", *s.names] == names
+    assert s.nm_version == nmc.__version__ and re.fullmatch(r"sha256:[0-9a-f]{64}", s.model_hash)
     assert s.units == ["1/s", "1/s", "m", "N"]
     assert s.schema_id == frames[0][1].schema_id
     assert s.rate == pytest.approx(1000.0)
@@ -136,7 +139,7 @@ def test_realtime_keeps_pace_and_reports_overruns(tmp_path):
     t0 = time.monotonic()
     r = run(exe(HE), "--t-end", "1", "--sample", "10ms", "--realtime", "2")
     assert r.returncode == 0 and 0.5 <= time.monotonic() - t0 < 0.8
-    assert len(r.stdout.splitlines()) == 103
+    assert len(r.stdout.splitlines()) == 3 + 101  # header, units, provenance, rows
     # an impossible factor: overruns counted, in the summary and in the stream
     log = tmp_path / "b.lcmlog"
     r = run(exe(HE), "--t-end", "10", "--sample", "1ms", "--realtime=1e6", "--lcm-log", log)

@@ -85,6 +85,7 @@ static const nm_model lag_model = {
     .params = lag_params, .signals = lag_signals, .outputs = lag_outputs,
     .param_defaults = lag_defaults, .initial = lag_initial, .rhs = lag_rhs,
     .signals_at = lag_signals_at, .next_break = lag_break,
+    .nm_version = "0.8.0", .hash = "sha256:0123456789abcdef",
 };
 
 /* --------------------------------------------------------- a subscriber */
@@ -323,6 +324,8 @@ static void memq_frames_equal_rows(void **state)
     assert_true(b->L.n_schema >= 2); /* at start and after 1 s of simulation */
     nm_schema_t *s = b->L.schema;
     assert_string_equal(s->model, "lag");
+    assert_string_equal(s->nm_version, "0.8.0"); /* what produced the frames */
+    assert_string_equal(s->model_hash, "sha256:0123456789abcdef");
     assert_int_equal(s->n, 3);
     assert_string_equal(s->names[0], "x");
     assert_string_equal(s->names[1], "u");
