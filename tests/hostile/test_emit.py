@@ -133,7 +133,7 @@ def test_table_column_name_cannot_close_a_comment(model, build, tmp_path):
     p = run([exe, "--record", "y"])
     assert p.code == 0, p.stderr
     assert "INJECTED" not in p.stdout
-    assert p.stdout.splitlines()[2].split(",") == ["0", "1"]  # header, units, t = 0
+    assert p.stdout.splitlines()[3].split(",") == ["0", "1"]  # header, units, provenance, t = 0
 
 
 def test_table_path_cannot_close_a_comment(model, build, tmp_path):
@@ -144,7 +144,7 @@ def test_table_path_cannot_close_a_comment(model, build, tmp_path):
     p = run([exe, "--record", "y"])
     assert p.code == 0, p.stderr
     assert "INJECTED" not in p.stdout
-    assert p.stdout.splitlines()[2].split(",") == ["0", "1"]
+    assert p.stdout.splitlines()[3].split(",") == ["0", "1"]
 
 
 def test_delay_text_cannot_close_a_comment(model, build):
@@ -231,7 +231,7 @@ def test_names_never_collide_or_clash(model, build):
              "--record", "c.y,l_ck,l_ck2,l_int,l_p,l_k_2"])
     assert p.code == 0, p.stderr
     want = [1 + NASTY_NAMES.index(n) for n in ("int", "p", "k_2")]
-    assert p.stdout.splitlines()[2].split(",") == ["0", "70", "80", "9"] + [str(w) for w in want]
+    assert p.stdout.splitlines()[3].split(",") == ["0", "70", "80", "9"] + [str(w) for w in want]
 
 
 def header_macros(std: str) -> set[str]:

@@ -154,7 +154,7 @@ def test_rows_stream_as_they_are_computed(tmp_path):
     try:
         time.sleep(2.0)
         lines = out.read_text().splitlines() if out.exists() else []
-        assert len(lines) >= 3 and lines[2].startswith("0,"), lines  # header, units, rows
+        assert len(lines) >= 4 and lines[3].startswith("0,"), lines  # header, units, provenance, rows
     finally:
         proc.kill()
         proc.communicate()
