@@ -360,6 +360,13 @@ static void row_name(char *buf, size_t len, const char *element, int split, int 
     nm__format(buf, len, "%.*s[0..%d]%s", split, element, count - 1, close ? close + 1 : "");
 }
 
+/* Whether a declared unit (of SI value scale) is the SI unit si itself:
+ * then --list's SI column is "-". */
+static int is_si(const char *unit, double scale, const char *si)
+{
+    return scale == 1.0 && strcmp(unit, si ? si : "") == 0;
+}
+
 /* Param i's value in units of scale (SI: 1); an array's: the range of its elements'. */
 static void param_value(const nm_sim *sim, int i, double scale, char *buf, size_t len)
 {
@@ -394,7 +401,7 @@ static void param_cell(const list_ctx *c, int row, int col, char *buf, size_t le
             nm__format(buf, len, "[%g, %g]", p->lo / scale, p->hi / scale);
         break;
     case 4: /* SI, where the declared unit is not */
-        if (scale == 1.0 && strcmp(unit, p->unit ? p->unit : "") == 0) {
+        if (is_si(unit, scale, p->unit)) {
             nm__format(buf, len, "-");
             break;
         }
@@ -428,8 +435,7 @@ static void signal_cell(const list_ctx *c, int row, int col, char *buf, size_t l
     case 1: nm__format(buf, len, "%s", kind_name(s->kind)); break;
     case 2: nm__format(buf, len, "%s", dash(unit)); break;
     case 3:
-        nm__format(buf, len, "%s", scale == 1.0 && strcmp(unit, s->unit ? s->unit : "") == 0
-                                       ? "-" : dash(s->unit));
+        nm__format(buf, len, "%s", is_si(unit, scale, s->unit) ? "-" : dash(s->unit));
         break;
     default: nm__format(buf, len, "%s", dash(s->where)); break;
     }

@@ -287,7 +287,7 @@ def test_pair_is_two_identical_single_muscle_systems():
     kind described in Fig. 2(a)': every param of both reflex systems, and the
     tonic drive, as in the single muscle."""
     single = params(MODELS / "he2001_single", "m.")
-    assert single["ia_gain"] == "2e-11"
+    assert single["ia_gain"] == "0.02"  # --list shows it in nA/pps, as he2001.nm declares it
     assert params(PAIR_EXE, "ag.") == single == params(PAIR_EXE, "ant.")
     for exe, drive in ((MODELS / "he2001_single", "drive"), (PAIR_EXE, "tonic")):
         r = run_sim(exe, "--record", drive, "--t-end", "1ms", "--sample", "1ms")
