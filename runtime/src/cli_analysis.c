@@ -184,6 +184,23 @@ static void print_matrix_json(const char *name, const double *a, int rows, int c
     printf("]%s\n", last ? "" : ",");
 }
 
+/* The model's states x in the units they are declared in, as JSON:
+ * "key": {"value": [...], "unit": [...]}, then a comma. */
+static void print_declared_json(const char *key, const nm_model *m, const double *x, int n)
+{
+    double scale, v;
+    printf("  \"%s\": {\"value\": [", key);
+    for (int i = 0; i < n; i++) {
+        nm__signal_shown(&m->signals[i], &scale);
+        v = x[i] / scale;
+        json_numbers(&v, -1, i + 1 < n ? ", " : "");
+    }
+    printf("], \"unit\": [");
+    for (int i = 0; i < n; i++)
+        printf("%s\"%s\"", i ? ", " : "", nm__signal_shown(&m->signals[i], &scale));
+    printf("]},\n");
+}
+
 static void print_names_json(const char *key, const nm_model *m, const int *idx, int n, int kind)
 {
     char buf[32];
@@ -278,6 +295,7 @@ static int cmd_linearise(nm_sim *sim, const an_args *a)
         print_names_json("inputs", m, lin->inputs, lin->m, 1);
         print_names_json("outputs", m, lin->outputs, lin->p, 2);
         print_matrix_json("x", lin->x, 1, lin->n_model, 0);
+        print_declared_json("x_declared", m, lin->x, lin->n_model);
         print_matrix_json("A", lin->A, lin->n, lin->n, 0);
         print_matrix_json("B", lin->B, lin->n, lin->m, 0);
         print_matrix_json("C", lin->C, lin->p, lin->n, 0);

@@ -95,6 +95,10 @@ def test_equilibrium_shows_si_and_the_declared_unit(exe):
     assert v["value"] == pytest.approx(0.003, rel=1e-12)
     assert v["declared"]["value"] == pytest.approx(3.0, rel=1e-12)
     assert values["rate", "output"]["declared"] == {"value": pytest.approx(3.0), "unit": "1/s"}
+    # linearise keeps its matrices SI; the rest's states also in their declared units
+    lin = json.loads(run_sim(exe, "linearise").stdout)
+    assert lin["x"] == [[pytest.approx(0.003, rel=1e-12)]]
+    assert lin["x_declared"] == {"value": [pytest.approx(3.0, rel=1e-12)], "unit": ["mV"]}
     r = run_sim(exe, "equilibrium", "--format", "xml")
     assert r.code == 2 and r.stderr == "error: --format: expected json or csv, got 'xml'\n"
 
