@@ -78,9 +78,58 @@ static const char *state_name(const nm_model *m, int i, char *buf, size_t len)
 
 /* ------------------------------------------------------------ commands */
 
-static int cmd_equilibrium(nm_sim *sim)
+/* n numbers as a JSON array (n < 0: one number, bare), NaN as null and -0
+ * as 0, then tail. */
+static void json_numbers(const double *v, int n, const char *tail)
+{
+    if (n >= 0)
+        printf("[");
+    for (int k = 0; k < (n < 0 ? 1 : n); k++) {
+        if (k)
+            printf(", ");
+        isfinite(v[k]) ? printf("%.17g", v[k] + 0.0) : printf("null");
+    }
+    printf("%s%s", n >= 0 ? "]" : "", tail);
+}
+
+/* --format: *json from "json" or "csv" (json_default when not given); 0, or
+ * 2 after the message. */
+static int an_format(const an_args *a, int json_default, int *json)
+{
+    const char *f = a->opt[AN_FORMAT];
+    *json = f == NULL ? json_default : strcmp(f, "json") == 0;
+    if (f != NULL && !*json && strcmp(f, "csv") != 0)
+        return fail(2, "--format: expected json or csv, got '%s'", f);
+    return 0;
+}
+
+/* One value of `equilibrium`: signal i's value v in SI and in its declared
+ * unit, as a CSV row or (json) an element of "values" (first: the first one). */
+static void print_rest_row(const nm_model *m, int i, const char *kind, double v, int json,
+                           int first)
+{
+    double scale, shown;
+    const nm_signal_info *s = &m->signals[i];
+    const char *unit = nm__signal_shown(s, &scale);
+    if (!json) {
+        printf("%s,%s,%.17g,%s,%.17g,%s\n", s->name, kind, v, s->unit, v / scale, unit);
+        return;
+    }
+    printf("%s\n    {\"name\": \"%s\", \"kind\": \"%s\", \"value\": ", first ? "" : ",", s->name,
+           kind);
+    json_numbers(&v, -1, "");
+    printf(", \"unit\": \"%s\", \"declared\": {\"value\": ", s->unit);
+    shown = v / scale;
+    json_numbers(&shown, -1, "");
+    printf(", \"unit\": \"%s\"}}", unit);
+}
+
+static int cmd_equilibrium(nm_sim *sim, const an_args *a)
 {
     const nm_model *m = sim->model;
+    int json;
+    if (an_format(a, 0, &json))
+        return 2;
     nm_rest at;
     double *x = malloc(((size_t)m->n_state + 1) * sizeof *x);
     double *u = malloc(((size_t)m->n_input + 1) * sizeof *u);
@@ -92,18 +141,30 @@ static int cmd_equilibrium(nm_sim *sim)
         rc = fail(1, "%s", nm_sim_error(sim));
     else {
         nm__rest_warn(stderr, m, &at, "the analysis is");
-        printf("# equilibrium of %s%s%s, inputs held at their t = 0 values: residual %.3g 1/s\n",
-               m->name, sim->experiment >= 0 ? ", experiment " : "",
-               sim->experiment >= 0 ? m->experiments[sim->experiment].name : "", at.residual);
-        printf("name,kind,value,unit\n");
+        const char *exp = sim->experiment >= 0 ? m->experiments[sim->experiment].name : NULL;
+        if (json) {
+            printf("{\n  ");
+            nm__json_provenance(stdout, m);
+            printf(",\n  \"model\": \"%s\",\n  \"experiment\": %s%s%s,\n  \"residual\": %.6g,\n"
+                   "  \"rest\": ", m->name, exp ? "\"" : "", exp ? exp : "null", exp ? "\"" : "",
+                   at.residual);
+            nm__rest_json(stdout, m, &at);
+            printf(",\n  \"values\": [");
+        } else {
+            printf("# equilibrium of %s%s%s, inputs held at their t = 0 values: residual %.3g 1/s\n",
+                   m->name, exp ? ", experiment " : "", exp ? exp : "", at.residual);
+            /* SI, then in the unit each is declared in */
+            printf("name,kind,value,unit,declared_value,declared_unit\n");
+        }
         for (int i = 0; i < m->n_state; i++)
-            printf("%s,state,%.17g,%s\n", m->signals[i].name, x[i], m->signals[i].unit);
+            print_rest_row(m, i, "state", x[i], json, i == 0);
         for (int i = 0; i < m->n_input; i++)
-            printf("%s,input,%.17g,%s\n", m->signals[m->n_state + i].name, u[i],
-                   m->signals[m->n_state + i].unit);
+            print_rest_row(m, m->n_state + i, "input", u[i], json, m->n_state + i == 0);
         for (int k = 0; k < m->n_output; k++)
-            printf("%s,output,%.17g,%s\n", m->signals[m->outputs[k]].name, y[m->outputs[k]],
-                   m->signals[m->outputs[k]].unit);
+            print_rest_row(m, m->outputs[k], "output", y[m->outputs[k]], json,
+                           m->n_state + m->n_input + k == 0);
+        if (json)
+            printf("\n  ]\n}\n");
     }
     free(x);
     free(u);
@@ -121,6 +182,23 @@ static void print_matrix_json(const char *name, const double *a, int rows, int c
         printf("]");
     }
     printf("]%s\n", last ? "" : ",");
+}
+
+/* The model's states x in the units they are declared in, as JSON:
+ * "key": {"value": [...], "unit": [...]}, then a comma. */
+static void print_declared_json(const char *key, const nm_model *m, const double *x, int n)
+{
+    double scale, v;
+    printf("  \"%s\": {\"value\": [", key);
+    for (int i = 0; i < n; i++) {
+        nm__signal_shown(&m->signals[i], &scale);
+        v = x[i] / scale;
+        json_numbers(&v, -1, i + 1 < n ? ", " : "");
+    }
+    printf("], \"unit\": [");
+    for (int i = 0; i < n; i++)
+        printf("%s\"%s\"", i ? ", " : "", nm__signal_shown(&m->signals[i], &scale));
+    printf("]},\n");
 }
 
 static void print_names_json(const char *key, const nm_model *m, const int *idx, int n, int kind)
@@ -192,11 +270,12 @@ static int cmd_linearise(nm_sim *sim, const an_args *a)
     int rc = linear_model(sim, a, &lin);
     if (rc)
         return rc;
-    int csv = a->opt[AN_FORMAT] != NULL && strcmp(a->opt[AN_FORMAT], "csv") == 0;
-    if (a->opt[AN_FORMAT] != NULL && !csv && strcmp(a->opt[AN_FORMAT], "json") != 0) {
+    int json;
+    if (an_format(a, 1, &json)) {
         nm_linear_free(lin);
-        return fail(2, "--format: expected json or csv, got '%s'", a->opt[AN_FORMAT]);
+        return 2;
     }
+    int csv = !json;
     int exact = lin->nd > 0 && lin->pade_order == 0;
     if (csv) {
         printf("# linearisation of %s at its equilibrium (residual %.3g 1/s)%s\n", m->name,
@@ -206,7 +285,9 @@ static int cmd_linearise(nm_sim *sim, const an_args *a)
         print_matrix_csv("C", m, lin->C, lin->p, lin->n, lin->outputs, 2, NULL, 0);
         print_matrix_csv("D", m, lin->D, lin->p, lin->m, lin->outputs, 2, lin->inputs, 1);
     } else {
-        printf("{\n  \"model\": \"%s\",\n  \"residual\": %.6g,\n  \"rest\": ", m->name,
+        printf("{\n  ");
+        nm__json_provenance(stdout, m);
+        printf(",\n  \"model\": \"%s\",\n  \"residual\": %.6g,\n  \"rest\": ", m->name,
                lin->rest.residual);
         nm__rest_json(stdout, m, &lin->rest);
         printf(",\n  \"pade_order\": %d,\n", lin->pade_order);
@@ -214,6 +295,7 @@ static int cmd_linearise(nm_sim *sim, const an_args *a)
         print_names_json("inputs", m, lin->inputs, lin->m, 1);
         print_names_json("outputs", m, lin->outputs, lin->p, 2);
         print_matrix_json("x", lin->x, 1, lin->n_model, 0);
+        print_declared_json("x_declared", m, lin->x, lin->n_model);
         print_matrix_json("A", lin->A, lin->n, lin->n, 0);
         print_matrix_json("B", lin->B, lin->n, lin->m, 0);
         print_matrix_json("C", lin->C, lin->p, lin->n, 0);
@@ -530,20 +612,6 @@ static int cmd_stiffness(nm_sim *sim, const an_args *a)
     return rc;
 }
 
-/* n numbers as a JSON array (n < 0: one number, bare), NaN as null and -0
- * as 0, then tail. */
-static void json_numbers(const double *v, int n, const char *tail)
-{
-    if (n >= 0)
-        printf("[");
-    for (int k = 0; k < (n < 0 ? 1 : n); k++) {
-        if (k)
-            printf(", ");
-        isfinite(v[k]) ? printf("%.17g", v[k] + 0.0) : printf("null");
-    }
-    printf("%s%s", n >= 0 ? "]" : "", tail);
-}
-
 /* A length option (a unit, or SI metres): > 0, finite. */
 static int length_option(const nm_model *m, const char *flag, const char *text, double *v)
 {
@@ -603,8 +671,11 @@ static int cmd_forcefield(nm_sim *sim, const an_args *a)
 {
     const nm_model *m = sim->model;
     const char *point = a->opt[AN_POINT];
+    int json;
     if (point == NULL)
         return fail(2, "forcefield needs --point NAME (a point of the model's bodies)");
+    if (an_format(a, 0, &json))
+        return 2;
     int pos[3], load[3];
     char name[512];
     for (int k = 0; k < 3; k++) {
@@ -748,10 +819,11 @@ static int cmd_forcefield(nm_sim *sim, const an_args *a)
         /* the full curl vector at the centre from K's antisymmetric part (dF/dp = -K) */
         double cv[3] = {-(K[2 * 3 + 1] - K[1 * 3 + 2]), -(K[0 * 3 + 2] - K[2 * 3 + 0]),
                         -(K[1 * 3 + 0] - K[0 * 3 + 1])};
-        int json = a->opt[AN_FORMAT] != NULL && strcmp(a->opt[AN_FORMAT], "json") == 0;
         const double *fc = F + (size_t)(c * N + c) * 3;
         if (json) {
-            printf("{\n  \"point\": \"%s\", \"steps\": %d, \"range\": %.17g, \"plane\": [",
+            printf("{\n  ");
+            nm__json_provenance(stdout, m);
+            printf(",\n  \"point\": \"%s\", \"steps\": %d, \"range\": %.17g, \"plane\": [",
                    point, N, range);
             json_numbers(u, 3, ", ");
             json_numbers(v, 3, "],\n");
@@ -852,7 +924,7 @@ int nm__analysis_main(nm_sim *sim, int argc, char **argv)
         rc = fail(2, "%s: unexpected argument '%s'", cmd, a.pos[a.n_pos - 1]);
     if (rc == 0) {
         if (strcmp(cmd, "equilibrium") == 0)
-            rc = cmd_equilibrium(sim);
+            rc = cmd_equilibrium(sim, &a);
         else if (strcmp(cmd, "linearise") == 0 || strcmp(cmd, "linearize") == 0)
             rc = cmd_linearise(sim, &a);
         else if (strcmp(cmd, "eig") == 0)

@@ -525,7 +525,9 @@ static nm_status write_report(nm_sim *sim, const opt_plan *p, const double *xs,
     int K = p->n_starts, n = o->n_vary, best_k = -1;
     double best = HUGE_VAL;
     long evals = 0, failures = 0;
-    fprintf(out, "{\n  \"model\": \"%s\",\n  \"optimisation\": \"%s\",\n  \"algorithm\": \"%s\",\n",
+    fprintf(out, "{\n  ");
+    nm__json_provenance(out, m);
+    fprintf(out, ",\n  \"model\": \"%s\",\n  \"optimisation\": \"%s\",\n  \"algorithm\": \"%s\",\n",
             m->name, o->name, p->global ? "GN_CRS2_LM + LN_SBPLX" : nlopt_algorithm_name(p->alg));
     fprintf(out, "  \"starts\": [");
     for (int k = 0; k < K; k++) {
@@ -620,7 +622,9 @@ nm_status nm_optimise_with(nm_sim *sim, const char *name, int maxeval, int start
         finish_report(&sh);
         st = write_report(sim, &p, all.x, all.res, out, log);
     } else {
-        fprintf(out, "{\n  \"model\": \"%s\",\n  \"optimisation\": \"%s\"\n}\n", sim->model->name, o->name);
+        fprintf(out, "{\n  ");
+        nm__json_provenance(out, sim->model);
+        fprintf(out, ",\n  \"model\": \"%s\",\n  \"optimisation\": \"%s\"\n}\n", sim->model->name, o->name);
         fflush(out);
     }
     free(all.x);

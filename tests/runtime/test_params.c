@@ -60,12 +60,12 @@ static void set_text(void **state)
     assert_near(nm_sim_param(sim, "Kp"), 1500.0, 1e-9);
 
     assert_int_equal(nm_sim_set_text(sim, "tau=40 m"), NM_ERR_UNIT);
-    assert_string_equal(nm_sim_error(sim), "40 m is m (length), tau needs s (time)");
+    assert_string_equal(nm_sim_error(sim), "40 m is m (length), tau needs ms (time)"); /* declared */
     assert_int_equal(nm_sim_set_text(sim, "Kp=3 kg*m"), NM_ERR_UNIT);
     assert_string_equal(nm_sim_error(sim),
                         "3 kg*m is kg*m, Kp needs N*m/rad (torque or energy)");
     assert_int_equal(nm_sim_set_text(sim, "tau=40 rad"), NM_ERR_UNIT);
-    assert_string_equal(nm_sim_error(sim), "40 rad is dimensionless, tau needs s (time)");
+    assert_string_equal(nm_sim_error(sim), "40 rad is dimensionless, tau needs ms (time)");
     assert_int_equal(nm_sim_set_text(sim, "tau=40 xyz"), NM_ERR_UNIT);
     assert_string_equal(nm_sim_error(sim), "unknown unit 'xyz' in '40 xyz'");
     assert_int_equal(nm_sim_set_text(sim, "Kp=5 kN*m/rad"), NM_ERR_BOUNDS);
@@ -171,7 +171,7 @@ static const nm_param_info bounded_params[] = {
     {.name = "k2", .unit = "1/s", .dim = {0, 0, -1, 0, 0, 0, 0}, .lo = 0.0, .hi = 10.0, .doc = "",
      .where = "b.nm:3"},
 };
-static const nm_signal_info bounded_signals[] = {{"x", "1", NM_SIGNAL_STATE, "b.nm:4", 0, 0, 0, 0, 0}};
+static const nm_signal_info bounded_signals[] = {{"x", "1", NM_SIGNAL_STATE, "b.nm:4", 0, 0, 0, 0, 0, NULL, 0}};
 static const nm_setting fast_set[] = {{0, 20.0}};
 static const nm_experiment bounded_experiments[] = {
     {"ok", NULL, 1.0, 0.1, 0, NULL, 0, NULL},
@@ -275,8 +275,8 @@ static const nm_param_info array_params[] = {
      .first = 3},
 };
 static const nm_signal_info array_signals[] = {
-    {"u.x", "1", NM_SIGNAL_STATE, "a.nm:3", 3, 1, 0, 2, 0},
-    {"u.r", "1", NM_SIGNAL_STATE, "a.nm:4", 3, 1, 1, 2, 0},
+    {"u.x", "1", NM_SIGNAL_STATE, "a.nm:3", 3, 1, 0, 2, 0, NULL, 0},
+    {"u.r", "1", NM_SIGNAL_STATE, "a.nm:4", 3, 1, 1, 2, 0, NULL, 0},
 };
 static const double array_scale[] = {1.0, 2.0};
 static const int array_delay_states[] = {0};
