@@ -188,8 +188,9 @@ def sweep(model, *, experiment: str | None = None, grid: dict | None = None,
         for v in (*texts.get(name, ()), min(values), max(values)):
             _check_value(driver, name, v)  # the unit as written, and the bounds
     header = ["point", *names, *[m.text for m in parsed], "error"]
-    first = (f"# nmc sweep of {Path(str(model)).name}, experiment {experiment or '(none)'}, "
-             f"{len(points)} points; spec {_spec_digest(setup, names, points, parsed, pade)}")
+    first = (f"# nm {sim.version}, model {Path(str(model)).name}, {sim.model_hash}; sweep of "
+             f"experiment {experiment or '(none)'}, {len(points)} points, spec "
+             f"{_spec_digest(setup, names, points, parsed, pade)}")
     done = {}
     if out is not None:
         out = Path(out)

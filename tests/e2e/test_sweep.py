@@ -162,3 +162,14 @@ def test_bad_grids(args, message):
     r = nmc("sweep", DECAY, *args, "--metric", "final(x)", "--workers", "0", "--no-progress")
     assert r.returncode == 2
     assert r.stderr == message
+
+
+def test_the_file_names_version_and_model_hash(tmp_path):
+    from nmc import __version__
+    from nmc.simulator import Simulator
+    sweep(DECAY, grid={"k": "1,2"}, metrics=["final(x)"], workers=0, progress=False,
+          out=tmp_path / "s.csv")
+    first = (tmp_path / "s.csv").read_text().splitlines()[0]
+    assert first.startswith(f"# nm {__version__}, model decay.nm, "
+                            f"{Simulator(DECAY).model_hash}; sweep of experiment (none), 2 points, "
+                            "spec "), first
