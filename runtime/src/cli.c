@@ -166,6 +166,10 @@ static int parse_args(int argc, char **argv, nm_cli *cli, nm__cli_own *own)
         int found = find_option(options, (int)(sizeof options / sizeof options[0]), arg, len);
         if (found < 0 && own != NULL && (found = find_option(own->options, own->n, arg, len)) >= 0)
             table = own->options;
+        if (found < 0 && len == 11 && strncmp(arg, "--scheduler", len) == 0)
+            return usage_error("--scheduler: a simulator runs optimise's starts on this machine's "
+                               "threads; `nmc optimise MODEL NAME --scheduler URL` spreads them over "
+                               "a Dask cluster (docs/cluster.md)");
         if (found < 0) {
             fprintf(stderr, "error: unknown option '%.*s' (see --help)\n", (int)len, arg);
             return 2;

@@ -81,6 +81,10 @@ static void bad_flags(void **state)
     assert_usage_error(c, "error: unknown option '--foo' (see --help)");
     c = run(m, "--foo=3", NULL);
     assert_usage_error(c, "error: unknown option '--foo' (see --help)");
+    c = run(m, "optimise", "stabilise", "--scheduler", "tcp://127.0.0.1:8786", NULL);
+    assert_usage_error(c, "error: --scheduler: a simulator runs optimise's starts on this machine's "
+                          "threads; `nmc optimise MODEL NAME --scheduler URL` spreads them over a "
+                          "Dask cluster (docs/cluster.md)");
     c = run(m, "extra", NULL);
     assert_usage_error(c, "error: unknown sub-command 'extra' (equilibrium, linearise, eig, stiffness, bode, optimise, forcefield; see --help)");
     c = run(m, "--set", NULL);
