@@ -146,7 +146,8 @@ def csv_bits(csv):
     the fields they read, and NaN for total (not recorded)."""
     lines = csv.read_text().splitlines()
     header = lines[0].split(",")
-    rows = [dict(zip(header, map(float, line.split(",")))) for line in lines[2:]]
+    rows = [dict(zip(header, map(float, line.split(",")))) for line in lines[1:]
+            if not line.startswith("#")]  # the units, what made the file
     order = ["t", "a.b", "a_b", "utime", "class", "encode", "frame_t", "p[1].x", "q[0].y", "q[1].y"]
     assert len(rows) == 11
     return [" ".join(bits(r[n]).hex() for n in order) + " " + bits(math.nan).hex() for r in rows]

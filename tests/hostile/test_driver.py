@@ -175,8 +175,12 @@ def test_api_refuses_a_model_of_another_abi(api, decay_lib, tmp_path):
     tag = f"nm model abi {api.ABI_VERSION}\0".encode()
     assert data.count(tag) == 1
     other = tmp_path / "other.so"
-    other.write_bytes(data.replace(tag, b"nm model abi 9\0"))
-    with pytest.raises(api.SimulationError, match=r"was built by another nm \(nm model abi 9, "
+    # another nm's ABI, whatever this one's is: its last digit changed, so
+    # that the tag keeps its length and the file its layout
+    ours = str(api.ABI_VERSION)
+    theirs = ours[:-1] + ("2" if ours[-1] == "1" else "1")
+    other.write_bytes(data.replace(tag, f"nm model abi {theirs}\0".encode()))
+    with pytest.raises(api.SimulationError, match=rf"was built by another nm \(nm model abi {theirs}, "
                        r"this nmc needs nm model abi \d+\): rebuild it$"):
         api.Simulator(other)
 

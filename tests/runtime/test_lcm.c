@@ -25,13 +25,13 @@
 /* x' = k (u - x), x(0) = 0; u an input bound to 1 (live-overridable), k a
  * param in [0, 10], k2 = 2 k derived, T a delay-free param. Recorded: x, u. */
 static const nm_param_info lag_params[] = {
-    {"k", "1/s", {0, 0, -1, 0, 0, 0, 0}, 0.0, 10.0, "rate", "lag.nm:2", 0, 0, 0, 0, 0},
-    {"k2", "1/s", {0, 0, -1, 0, 0, 0, 0}, -HUGE_VAL, HUGE_VAL, "2 k", "lag.nm:3", 0, 0, 0, 0, 0},
+    {"k", "1/s", {0, 0, -1, 0, 0, 0, 0}, 0.0, 10.0, "rate", "lag.nm:2", 0, 0, 0, 0, 0, NULL, 0},
+    {"k2", "1/s", {0, 0, -1, 0, 0, 0, 0}, -HUGE_VAL, HUGE_VAL, "2 k", "lag.nm:3", 0, 0, 0, 0, 0, NULL, 0},
 };
 static const nm_signal_info lag_signals[] = {
-    {"x", "1", NM_SIGNAL_STATE, "lag.nm:5", 0, 0, 0, 0, 0},
-    {"u", "1", NM_SIGNAL_INPUT, "lag.nm:4", 0, 0, 0, 0, 0},
-    {"k2x", "1/s", NM_SIGNAL_LET, "lag.nm:6", 0, 0, 0, 0, 0},
+    {"x", "1", NM_SIGNAL_STATE, "lag.nm:5", 0, 0, 0, 0, 0, NULL, 0},
+    {"u", "1", NM_SIGNAL_INPUT, "lag.nm:4", 0, 0, 0, 0, 0, NULL, 0},
+    {"k2x", "1/s", NM_SIGNAL_LET, "lag.nm:6", 0, 0, 0, 0, 0, NULL, 0},
 };
 static const int lag_outputs[] = {0, 1, 2};
 
@@ -85,6 +85,7 @@ static const nm_model lag_model = {
     .params = lag_params, .signals = lag_signals, .outputs = lag_outputs,
     .param_defaults = lag_defaults, .initial = lag_initial, .rhs = lag_rhs,
     .signals_at = lag_signals_at, .next_break = lag_break,
+    .nm_version = "0.8.0", .hash = "sha256:0123456789abcdef",
 };
 
 /* --------------------------------------------------------- a subscriber */
@@ -328,6 +329,8 @@ static void memq_frames_equal_rows(void **state)
     assert_true(b->L.n_schema >= 2); /* at start and after 1 s of simulation */
     nm_schema_t *s = b->L.schema;
     assert_string_equal(s->model, "lag");
+    assert_string_equal(s->nm_version, "0.8.0"); /* what produced the frames */
+    assert_string_equal(s->model_hash, "sha256:0123456789abcdef");
     assert_int_equal(s->n, 3);
     assert_string_equal(s->names[0], "x");
     assert_string_equal(s->names[1], "u");
@@ -578,7 +581,8 @@ static void another_publisher_is_warned(void **state)
     nm_schema_t other;
     memset(&other, 0, sizeof other);
     other.instance = 12345;
-    other.model = other.title = other.source = other.experiment = (char *)"";
+    other.model = other.title = other.source = other.nm_version = other.model_hash = other.experiment =
+        (char *)"";
     other.frame_channel = other.control_channel = other.event_channel = (char *)"";
     other.named_channel = other.named_type = (char *)"";
     /* One of each (lcm-gen's copy, in on_schema, memcpy's from NULL for none). */

@@ -85,6 +85,12 @@ typedef struct nm_param_info {
      * expands such rows (nm_sim_model): each element's row keeps these
      * fields and has its element. */
     int count, split, first, stride, element;
+    /* The unit its declaration is written in, for people (--list, messages,
+     * analyses): the text as written ("pps/nA", "ms") and the SI value of one
+     * of it, so that the value shown is SI / decl_scale. Without a declared
+     * unit the SI one and 1; NULL or 0 (hand-written tables): the SI unit. */
+    const char *decl_unit;
+    double decl_scale;
 } nm_param_info;
 
 /** What a signal is; states come first in nm_model.signals. */
@@ -102,6 +108,8 @@ typedef struct nm_signal_info {
     nm_signal_kind kind;
     const char *where;       /* "file.nm:LINE" of its declaration */
     int count, split, first, stride, element; /* as for nm_param_info */
+    const char *decl_unit;   /* as for nm_param_info: a state's `: mV`, an input's unit */
+    double decl_scale;
 } nm_signal_info;
 
 /** One `set NAME = VALUE` of an experiment. */
@@ -209,7 +217,7 @@ typedef struct nm_lcm_field {
 /** The layout of nm_model (and of the generated code that fills it): a model
  * is run only by a runtime of the same version. Raised with any change to
  * nm_model or to what generated code may call. */
-#define NM_ABI_VERSION 8
+#define NM_ABI_VERSION 9
 
 /** The model, filled in by generated code. Signals: states, inputs, lets, outputs. */
 typedef struct nm_model {
@@ -287,6 +295,14 @@ typedef struct nm_model {
     /** next[i]: the value sampled state i takes at a sample time t, from (t, x). */
     void (*sample_next)(const nm_eval *ev, double t, const double *x, double *next);
 
+    /* Provenance, named by every output (CSV, JSON, LCM schema, --version). */
+    const char *nm_version;  /* the nmc version that generated the model ("0.8.0") */
+    /** "sha256:" and 64 hex digits: the SHA-256 of the generated C with these
+     * two strings left out, so it covers all the model is (its .nm file, the
+     * files it uses, std library, tables and data embedded; only base names
+     * of files appear) and changes with it, not with the machine or path. */
+    const char *hash;
+
     /* The model's own LCM type, written by nmc as lcm-gen input (MODEL.lcm):
      * int64_t utime, double t, then the fields, each a double or a fixed
      * array of doubles. The LCM sink publishes it on <frame channel>.named
@@ -296,6 +312,9 @@ typedef struct nm_model {
     int n_lcm_field;
     const nm_lcm_field *lcm_fields;
 } nm_model;
+
+/** libnmrt's own version ("0.8.0"), to compare with a model's nm_version. */
+const char *nm_runtime_version(void);
 
 /* ----------------------------------------------- stimuli (for generated code) */
 
@@ -449,6 +468,11 @@ typedef struct nm_sink {
  */
 nm_sink nm_csv_sink(FILE *f);
 
+/** nm_csv_sink with a third row naming what produced the data: "# nm
+ * 0.8.0, model decay, sha256:..." (model's nm_version, name and hash; no row
+ * when model is NULL or has no nm_version). */
+nm_sink nm_csv_sink_model(FILE *f, const nm_model *model);
+
 /** A sink writing NumPy .npy (a structured array, one double field per
  * signal, named as in the CSV header, SI) to f, which must be seekable. */
 nm_sink nm_npy_sink(FILE *f);
@@ -470,6 +494,10 @@ nm_sim *nm_sim_create(const nm_model *model);
 void nm_sim_destroy(nm_sim *sim);
 /** The last failure's one-line reason ("" if none); owned by sim. */
 const char *nm_sim_error(const nm_sim *sim);
+/** The nm version that generated the simulation's model, and its hash
+ * (nm_model.nm_version, .hash); "" for a model that has none. */
+const char *nm_sim_model_version(const nm_sim *sim);
+const char *nm_sim_model_hash(const nm_sim *sim);
 
 /**
  * Select an experiment or variant by name (applies its settings, duration,
@@ -486,6 +514,8 @@ nm_status nm_sim_set_text(nm_sim *sim, const char *assignment);
 /** Current value of a param (SI); NaN for an unknown name, and for an array's
  * name unless every element has the same value. */
 double nm_sim_param(const nm_sim *sim, const char *name);
+/** A param's declared bounds (SI; -HUGE_VAL/HUGE_VAL where it has none). */
+nm_status nm_sim_param_bounds(nm_sim *sim, const char *name, double *lo, double *hi);
 /** Record these signals (comma-separated names) instead of the experiment's
  * list; an array's name records each element (pool[0].x, pool[1].x, ...). */
 nm_status nm_sim_record(nm_sim *sim, const char *names);
@@ -655,6 +685,37 @@ nm_status nm_optimise(nm_sim *sim, const char *name, FILE *out, FILE *log);
  */
 nm_status nm_optimise_with(nm_sim *sim, const char *name, int maxeval, int starts, long seed,
                            int threads, FILE *out, FILE *log);
+/** The MRE (largest real part of the eigenvalues) of the model linearised
+ * at the selected experiment's equilibrium, its delays as Padé filters of
+ * pade_order (0: as the simulation is set), as `minimise mre` takes it. */
+nm_status nm_sim_mre(nm_sim *sim, int pade_order, double *mre);
+/**
+ * One start of an optimisation, for a search spread over processes or
+ * machines (nmc optimise --scheduler): the driver asks each worker for
+ * some starts (nm_optimise_start on a simulation set up as its own) and
+ * writes the result from all of them (nm_optimise_report), the same JSON
+ * as nm_optimise_with gives from the same starts.
+ */
+typedef struct nm_opt_result {
+    double objective;        /* the start's best (1e10 where every evaluation failed) */
+    long evaluations;
+    long failures;           /* evaluations that failed (counted as 1e10) */
+    int result;              /* NLopt's nlopt_result of its last phase */
+} nm_opt_result;
+
+/** The number of starts of block name with the overrides of
+ * nm_optimise_with, and its varied params' count into *n_vary; -1 with
+ * the reason on sim for an unknown block. */
+int nm_optimise_size(nm_sim *sim, const char *name, int maxeval, int starts, long seed, int *n_vary);
+/** Start k (0-based) of block name: its best point into x (n_vary values)
+ * and its counts into *res. The simulation's params stay as they were
+ * set; the search leaves them at its last evaluation. */
+nm_status nm_optimise_start(nm_sim *sim, const char *name, int maxeval, int starts, long seed, int k,
+                            double *x, nm_opt_result *res);
+/** The JSON of nm_optimise_with from every start's best point (x: starts x
+ * n_vary, by start) and result; the simulation is left at the best params. */
+nm_status nm_optimise_report(nm_sim *sim, const char *name, int maxeval, int starts, long seed,
+                             const double *x, const nm_opt_result *res, FILE *out, FILE *log);
 /** Set the params of the "params" object of a JSON file (as nm_optimise writes). */
 nm_status nm_sim_load_params(nm_sim *sim, const char *path);
 /** --start equilibrium: runs begin at the equilibrium, delays' histories filled with it. */
