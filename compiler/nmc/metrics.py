@@ -10,6 +10,7 @@ from functools import lru_cache
 from . import ast
 from .diagnostics import NmSyntaxError, render
 from .parse import parse_expression
+from .units import DIMENSIONLESS, TIME, Dim, parse_unit
 
 # How a functional reduces a signal's samples y at times t.
 AGGREGATES = ("max", "min", "integral", "final", "mean")
@@ -60,6 +61,57 @@ def parse_metric(text: str) -> Metric:
             fail(node, "a metric may use numbers, signals, arithmetic, comparisons and "
                  "if-then-else only")
     return Metric(text, e.func, e.args[0], tuple(names))
+
+
+def si_dim(unit: str) -> Dim:
+    """The dimension of an SI unit as the runtime writes it ("1": none)."""
+    return DIMENSIONLESS if unit == "1" else parse_unit(unit)[1]
+
+
+def metric_unit(metric: Metric, dims: dict) -> str:
+    """The SI unit of the metric's values, from the dimensions (name ->
+    Dim) of the names it reads; a MetricError where it adds or compares
+    quantities of different units, as a model may not."""
+    if metric.kind == "mre":
+        return "1/s"
+    d = _dim(metric.expr, dims, metric.text)
+    return (d * TIME if metric.kind == "integral" else d).unit_text()
+
+
+def _dim(expr, dims: dict, text: str) -> Dim:
+    """The dimension of expr's values (see metric_unit)."""
+    if isinstance(expr, ast.Num):
+        return expr.dim
+    if isinstance(expr, ast.Ref):
+        return DIMENSIONLESS if expr.name == "pi" else dims[expr.name]
+    if isinstance(expr, ast.If):
+        return _dim(expr.then, dims, text)
+    kids = [_dim(c, dims, text) for c in ast.children(expr)]
+    if isinstance(expr, ast.Neg):
+        return kids[0]
+    if isinstance(expr, ast.BinOp) and expr.op == "^" or isinstance(expr, ast.Call) and expr.func == "pow":
+        exponent = expr.right if isinstance(expr, ast.BinOp) else expr.args[1]
+        if kids[0].dimensionless:
+            return DIMENSIONLESS
+        if isinstance(exponent, ast.Num) and exponent.unit is None:
+            return kids[0] ** exponent.value
+        raise MetricError(f"--metric {text}: a power of a quantity with a unit needs a number as "
+                          "its exponent")
+    if isinstance(expr, ast.BinOp) and expr.op in "*/":
+        return kids[0] * kids[1] if expr.op == "*" else kids[0] / kids[1]
+    if isinstance(expr, (ast.BinOp, ast.Compare)) or \
+            isinstance(expr, ast.Call) and expr.func in ("min", "max", "clamp", "atan2"):
+        for other in kids[1:]:
+            if other != kids[0]:
+                raise MetricError(f"--metric {text}: {kids[0].unit_text()} and "
+                                  f"{other.unit_text()} cannot be {'compared' if isinstance(expr, ast.Compare) else 'combined'}")
+        pure = isinstance(expr, ast.Compare) or getattr(expr, "func", "") == "atan2"
+        return DIMENSIONLESS if pure else kids[0]
+    if isinstance(expr, ast.Call) and expr.func == "abs":
+        return kids[0]
+    if isinstance(expr, ast.Call) and expr.func == "sqrt":
+        return kids[0] ** 0.5
+    return DIMENSIONLESS  # logic, sign, and the functions of a pure number
 
 
 def _walk(expr):

@@ -107,7 +107,7 @@ class Simulator:
             ("nm_optimise_report", I, [P, S, I, I, ctypes.c_long, ctypes.POINTER(D),
                                        ctypes.POINTER(_OptResult), P, P]),
             ("nm_sim_model_version", S, [P]), ("nm_sim_model_hash", S, [P]),
-            ("nm_runtime_version", S, []),
+            ("nm_runtime_version", S, []), ("nm_sim_unit", S, [P, S]),
         ]:
             f = getattr(lib, name)
             f.restype, f.argtypes = res, args
@@ -160,6 +160,14 @@ class Simulator:
         self._check(self._lib.nm_sim_param_bounds(self._sim, _c_text("param", name),
                                                   ctypes.byref(lo), ctypes.byref(hi)))
         return lo.value, hi.value
+
+    def unit(self, name: str) -> str:
+        """The SI unit of a signal or param, as the CSV's unit row writes it
+        ("N*m/rad", "1" for a dimensionless one)."""
+        u = self._lib.nm_sim_unit(self._sim, _c_text("name", name))
+        if u is None:
+            raise SimulationError(f"unknown signal or param '{name}'")
+        return u.decode()
 
     def mre(self, pade_order: int = 0) -> float:
         """The MRE (1/s): the largest real part of the eigenvalues of the

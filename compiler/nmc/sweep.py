@@ -23,7 +23,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from . import cluster
-from .metrics import MetricError, evaluate, parse_metric
+from .metrics import MetricError, evaluate, metric_unit, parse_metric, si_dim
 from .simulator import SimulationError, Simulator
 from .units import UnitError, parse_unit
 
@@ -136,7 +136,7 @@ def _spec_digest(setup: cluster.Setup, names: list, points: list, metrics: list,
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def _done_points(out: Path, first_line: str, header: list) -> dict:
+def _done_points(out: Path, first_line: str, header: list, units: str) -> dict:
     """The rows an interrupted sweep wrote to out, by point; a SweepError
     if out holds another sweep."""
     with open(out, newline="") as f:
@@ -146,11 +146,10 @@ def _done_points(out: Path, first_line: str, header: list) -> dict:
     if lines[0] != first_line:
         raise SweepError(f"{out} holds another sweep ({lines[0][:60]}...); remove it or "
                          "write to another --out")
+    if next(csv.reader(lines[1:2]), None) != header or lines[2:3] not in ([], [units]):
+        raise SweepError(f"{out}: its header rows are not this sweep's")
     rows = {}
-    reader = csv.reader(lines[1:])
-    if next(reader, None) != header:
-        raise SweepError(f"{out}: its second row is not this sweep's header")
-    for row in reader:
+    for row in csv.reader(lines[3:]):
         if len(row) == len(header) and row[0].isdigit():  # a row cut short by the interruption is not
             rows[int(row[0])] = row
     return rows
@@ -188,6 +187,9 @@ def sweep(model, *, experiment: str | None = None, grid: dict | None = None,
         for v in (*texts.get(name, ()), min(values), max(values)):
             _check_value(driver, name, v)  # the unit as written, and the bounds
     header = ["point", *names, *[m.text for m in parsed], "error"]
+    dims = {n: si_dim(sim.unit(n)) for n in [*record, *params_read]}
+    units = "# units: " + ",".join(["1", *(sim.unit(n) for n in names),
+                                    *(metric_unit(m, dims) for m in parsed), ""])
     first = (f"# nm {sim.version}, model {Path(str(model)).name}, {sim.model_hash}; sweep of "
              f"experiment {experiment or '(none)'}, {len(points)} points, spec "
              f"{_spec_digest(setup, names, points, parsed, pade)}")
@@ -195,9 +197,9 @@ def sweep(model, *, experiment: str | None = None, grid: dict | None = None,
     if out is not None:
         out = Path(out)
         if out.exists():
-            done = _done_points(out, first, header)
+            done = _done_points(out, first, header, units)
     todo = [(k, p) for k, p in enumerate(points) if k not in done]
-    writer = _Writer(out, first, header, append=bool(done) or (out is not None and out.exists()
+    writer = _Writer(out, first, header, units, append=bool(done) or (out is not None and out.exists()
                                                                 and out.stat().st_size > 0))
     try:
         for k, values, err in _execute(setup, data, names, todo, parsed, params_read, pade,
@@ -209,7 +211,7 @@ def sweep(model, *, experiment: str | None = None, grid: dict | None = None,
         writer.close()
     rows = [done[k] for k in sorted(done)]
     if out is not None and len(done) == len(points):
-        _rewrite_sorted(out, first, header, rows)
+        _rewrite_sorted(out, first, header, units, rows)
     frame = pd.DataFrame([[int(r[0]), *(float(v) for v in r[1:-1]), r[-1]] for r in rows],
                          columns=header)
     return frame.set_index("point")
@@ -323,15 +325,14 @@ class _Writer:
     """The output file, a row at a time, flushed so an interruption keeps
     every finished point; or nothing when there is no file."""
 
-    def __init__(self, out, first: str, header: list, append: bool):
+    def __init__(self, out, first: str, header: list, units: str, append: bool):
         self.f = None
         if out is None:
             return
         self.f = open(out, "a" if append else "w", newline="")
         self.csv = csv.writer(self.f, lineterminator="\n")
         if not append:
-            self.f.write(first + "\n")
-            self.csv.writerow(header)
+            _head(self.f, first, header, units)
             self.f.flush()
 
     def row(self, row: list) -> None:
@@ -344,13 +345,18 @@ class _Writer:
             self.f.close()
 
 
-def _rewrite_sorted(out: Path, first: str, header: list, rows: list) -> None:
+def _head(f, first: str, header: list, units: str) -> None:
+    """A sweep file's first three rows: what it is, the header, the units."""
+    f.write(first + "\n")
+    csv.writer(f, lineterminator="\n").writerow(header)
+    f.write(units + "\n")
+
+
+def _rewrite_sorted(out: Path, first: str, header: list, units: str, rows: list) -> None:
     """The finished sweep's file in point order (the rows came as points
     finished), replaced at once."""
     tmp = out.with_name(out.name + ".tmp")
     with open(tmp, "w", newline="") as f:
-        f.write(first + "\n")
-        w = csv.writer(f, lineterminator="\n")
-        w.writerow(header)
-        w.writerows(rows)
+        _head(f, first, header, units)
+        csv.writer(f, lineterminator="\n").writerows(rows)
     os.replace(tmp, out)

@@ -339,6 +339,18 @@ nm_status nm_sim_param_bounds(nm_sim *sim, const char *name, double *lo, double 
     return NM_OK;
 }
 
+const char *nm_sim_unit(const nm_sim *sim, const char *name)
+{
+    if (sim == NULL || name == NULL)
+        return NULL;
+    int count, stride;
+    int i = nm__signal_range(sim->model, name, &count, &stride);
+    if (i >= 0)
+        return sim->model->signals[i].unit;
+    i = nm__param_range(sim->model, name, &count, &stride);
+    return i >= 0 ? sim->model->params[i].unit : NULL;
+}
+
 int nm__repeated_signal(const nm_model *m, const int *list, int n)
 {
     unsigned char *seen = calloc(m->n_signal > 0 ? (size_t)m->n_signal : 1, 1);

@@ -25,9 +25,9 @@ def nmc(*args):
 
 
 def rows(path):
-    """The data rows of a sweep's CSV (its comment and header skipped)."""
+    """The data rows of a sweep's CSV (its comment, header and units skipped)."""
     with open(path, newline="") as f:
-        return list(csv.reader(f.read().splitlines()[2:]))
+        return list(csv.reader(f.read().splitlines()[3:]))
 
 
 def test_grid_metrics_against_the_closed_form(tmp_path):
@@ -45,6 +45,9 @@ def test_grid_metrics_against_the_closed_form(tmp_path):
     np.testing.assert_array_equal(df["max(abs(x))"], x0)
     assert (df["error"] == "").all()
     assert [r[0] for r in rows(tmp_path / "s.csv")] == [str(i) for i in range(8)]
+    lines = (tmp_path / "s.csv").read_text().splitlines()
+    assert lines[1:3] == ["point,k,x0,final(x),integral(x),max(abs(x)),error",
+                          "# units: 1,1/s,1,1,s,1,"]
 
 
 def test_units_in_a_grid_and_mean_min_expressions():
@@ -109,8 +112,8 @@ def test_an_interrupted_sweep_resumes(tmp_path):
                 progress=False, out=out)
     whole = sweep(DECAY, **args)
     text = out.read_text().splitlines()
-    marked = [",".join([*r.split(",")[:2], "123", ""]) for r in text[2:4]]
-    out.write_text("\n".join(text[:2] + marked + [text[4][:5]]) + "\n")
+    marked = [",".join([*r.split(",")[:2], "123", ""]) for r in text[3:5]]
+    out.write_text("\n".join(text[:3] + marked + [text[5][:5]]) + "\n")
     again = sweep(DECAY, **args)
     assert again["final(x)"].tolist() == [123.0, 123.0, *whole["final(x)"].iloc[2:]]
     assert [r[0] for r in rows(out)] == ["0", "1", "2", "3"]
@@ -129,6 +132,9 @@ def test_another_sweeps_file_is_refused(tmp_path):
 
 
 @pytest.mark.parametrize("metric, message", [
+    ("max(x + k)", "nmc sweep: error: --metric max(x + k): 1 and 1/s cannot be combined\n"),
+    ("final(k^x)", "nmc sweep: error: --metric final(k^x): a power of a quantity with a unit "
+                   "needs a number as its exponent\n"),
     ("max(abs(thet))", "nmc sweep: error: --metric: 'thet' is neither a signal nor a param of "
                        "the model\n"),
     ("sum(x)", "nmc sweep: error: --metric:1:1: error: a metric is mre or one of max(...), "

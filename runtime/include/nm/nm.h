@@ -514,6 +514,9 @@ nm_status nm_sim_set_text(nm_sim *sim, const char *assignment);
 /** Current value of a param (SI); NaN for an unknown name, and for an array's
  * name unless every element has the same value. */
 double nm_sim_param(const nm_sim *sim, const char *name);
+/** The SI unit text of a signal or param ("N*m/rad", "1"); NULL for an
+ * unknown name. Owned by the model. */
+const char *nm_sim_unit(const nm_sim *sim, const char *name);
 /** A param's declared bounds (SI; -HUGE_VAL/HUGE_VAL where it has none). */
 nm_status nm_sim_param_bounds(nm_sim *sim, const char *name, double *lo, double *hi);
 /** Record these signals (comma-separated names) instead of the experiment's
