@@ -97,6 +97,14 @@ def test_monitor_replays_a_log_and_renders_png(tmp_path):
     assert "name" in last and "dropped" in last and "force" in last and " N " in last
 
 
+@pytest.mark.parametrize("what, why", [("missing.lcmlog", "no such file"), (".", "it is not a file")])
+def test_monitor_refuses_a_log_it_cannot_read(tmp_path, what, why):
+    path = tmp_path / what
+    r = run(sys.executable, MONITOR, "--log", path, env={**os.environ, "NM_BUILD_DIR": str(BUILD)})
+    assert r.returncode == 1
+    assert r.stderr == f"nm-monitor: error: cannot read the log '{path}': {why}\n"
+
+
 def test_lcm_rate_decimates_independently_of_sample(tmp_path):
     log, csv = tmp_path / "run.lcmlog", tmp_path / "run.csv"
     r = run(exe(HE), "--t-end", "1", "--sample", "10ms", "--lcm-rate", "1000", "--lcm-log", log,
