@@ -337,6 +337,21 @@ static void json_params(FILE *out, const nm_model *m, const nm_optimisation *o, 
     fprintf(out, "}");
 }
 
+/* The varied params in the units they are declared in, for people: "params"
+ * stays SI, as --params reads it back. */
+static void json_params_declared(FILE *out, const nm_model *m, const nm_optimisation *o,
+                                 const double *x)
+{
+    fprintf(out, "{");
+    for (int j = 0; j < o->n_vary; j++) {
+        double scale;
+        const char *unit = nm__param_shown(&m->params[o->vary[j]], &scale);
+        fprintf(out, "%s\"%s\": {\"value\": %.17g, \"unit\": \"%s\"}", j ? ", " : "",
+                m->params[o->vary[j]].name, x[j] / scale, unit);
+    }
+    fprintf(out, "}");
+}
+
 /* An optimise block as a search runs it: the declared block with the
  * caller's overrides, its algorithm, and the delay mode to restore. */
 typedef struct opt_plan {
@@ -558,6 +573,8 @@ static nm_status write_report(nm_sim *sim, const opt_plan *p, const double *xs,
                 kinds[o->objective], best, nlopt_result_to_string((nlopt_result)res[best_k].result),
                 evals, failures);
         json_params(out, m, o, best_x);
+        fprintf(out, ",\n  \"params_declared\": ");
+        json_params_declared(out, m, o, best_x);
         /* an objective or constraint at the equilibrium: where that rest lies */
         double *x_rest = malloc(((size_t)m->n_state + 1) * sizeof *x_rest);
         nm_rest at;

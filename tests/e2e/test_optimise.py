@@ -118,3 +118,22 @@ def test_unknown_optimisation(double_root):
     r = run_sim(double_root, "optimise", "nope")
     assert r.code == 2
     assert r.stderr.strip() == "error: unknown optimisation 'nope' (the model has 'double_root', ...)"
+
+
+def test_the_result_names_the_params_in_their_declared_units(tmp_path, nmc_build):
+    """params stays SI (--params reads it back); params_declared says the same
+    in the declaration's unit, here ms. x' = -x / tau: x(1 s) is largest at
+    the upper bound, 500 ms."""
+    model = tmp_path / "opt_ms.nm"
+    model.write_text('model opt_ms "A time constant declared in ms"\n'
+                     "param tau = 100 ms in [10, 500]\n"
+                     "state x = 1\n"
+                     "x' = -x / tau\n"
+                     "experiment run { duration 1 s }\n"
+                     "optimise slow {\n  vary tau\n  minimise final(-x) over run\n"
+                     "  algorithm local\n  maxeval 200\n}\n")
+    res = result(run_sim(nmc_build(model), "optimise", "slow"))
+    assert res["params"]["tau"] == pytest.approx(0.5, rel=1e-6)
+    declared = res["params_declared"]
+    assert declared == {"tau": {"value": pytest.approx(res["params"]["tau"] * 1e3, rel=1e-15),
+                                "unit": "ms"}}
