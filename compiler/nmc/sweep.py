@@ -28,6 +28,9 @@ from .simulator import SimulationError, Simulator
 from .units import UnitError, parse_unit
 
 SAMPLERS = ("lhs", "sobol")
+# A sweep's points are held in memory (and each is a CSV row): more than
+# this is a typo in a grid (0:1:100000 twice) rather than a sweep.
+MAX_POINTS = 10_000_000
 
 
 class SweepError(ValueError):
@@ -233,11 +236,13 @@ def _points(sim: Simulator, grid, samples, vary, sampler, seed) -> tuple:
                 values = [float(v) for v in spec]
             axes.append(values)
         names = list(grid)
+        _not_too_many(math.prod(len(a) for a in axes))
         return names, [tuple(p) for p in itertools.product(*axes)], texts
     if not samples or samples < 1:
         raise SweepError("a sweep needs --grid, or --samples N (N >= 1) with --vary")
     if not vary:
         raise SweepError("--samples needs the params to vary: --vary NAME[=LO:HI]")
+    _not_too_many(samples)
     names, ranges = list(vary), []
     for name, rng in vary.items():
         if isinstance(rng, str):
@@ -251,6 +256,12 @@ def _points(sim: Simulator, grid, samples, vary, sampler, seed) -> tuple:
             raise SweepError(f"--vary {name}: the range {rng[0]:g} to {rng[1]:g} is empty")
         ranges.append(tuple(rng))
     return names, sample_points(ranges, samples, sampler, seed), texts
+
+
+def _not_too_many(n: int) -> None:
+    if n > MAX_POINTS:
+        raise SweepError(f"the sweep has {n:,} points, more than {MAX_POINTS:,}; "
+                         "use fewer or coarser grids")
 
 
 def _check_value(sim: Simulator, name: str, value: float) -> None:

@@ -161,6 +161,9 @@ def test_metric_errors(metric, message):
     (["--grid", "k=1 ms:2 ms:2"], "nmc sweep: error: 1 ms is s (time), k needs 1/s (frequency)\n"),
     (["--grid", "k=1:2"], "nmc sweep: error: --grid k: expected LO:HI:N with N a whole number >= 1, "
                           "got '1:2'\n"),
+    (["--grid", "k=0:1:100000", "--grid", "x0=0:1:1000"], "nmc sweep: error: the sweep has "
+     "100,000,000 points, more than 10,000,000; use fewer or coarser grids\n"),
+    (["--grid", "k=1e999:2:3"], "nmc sweep: error: expected a finite number in '1e999'\n"),
     (["--samples", "4", "--vary", "x0"], "nmc sweep: error: --vary x0: the param has no declared "
                                          "bounds; give its range, --vary x0=LO:HI\n"),
 ])
