@@ -234,6 +234,8 @@ def _points(sim: Simulator, grid, samples, vary, sampler, seed) -> tuple:
                 _, values, texts[name] = grid_axis(f"{name}={spec}")
             else:
                 values = [float(v) for v in spec]
+                if not values or not all(map(math.isfinite, values)):
+                    raise SweepError(f"grid {name}: expected finite values, got {spec!r}")
             axes.append(values)
         names = list(grid)
         _not_too_many(math.prod(len(a) for a in axes))

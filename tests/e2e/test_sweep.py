@@ -182,3 +182,9 @@ def test_the_file_names_version_and_model_hash(tmp_path):
     assert first.startswith(f"# nm {__version__}, model decay.nm, "
                             f"{Simulator(DECAY).model_hash}; sweep of experiment (none), 2 points, "
                             "spec "), first
+
+
+def test_a_grid_of_python_values_must_be_finite():
+    with pytest.raises(SweepError, match=r"^grid k: expected finite values, got \[1.0, nan\]$"):
+        sweep(DECAY, grid={"k": [1.0, float("nan")]}, metrics=["final(x)"], workers=0,
+              progress=False)
