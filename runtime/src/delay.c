@@ -4,7 +4,8 @@
  * Exact mode keeps, for every accepted CVODE step, the step's interpolating
  * polynomial (CVodeGetDky at the step's end, k = 0..q, scaled by 1/k!) in a
  * ring buffer that holds only the longest delay's window, and of the
- * polynomial only its q + 1 coefficients of the states some delay reads:
+ * polynomial only its q + 1 coefficients of the states some delay reads
+ * (each state's together):
  * after each restart BDF takes ~100 steps of order 1-2 within that window,
  * which a fixed six coefficients of every state made 184 MB for 1,000 He
  * reflex muscles. A delayed value
@@ -51,8 +52,8 @@ struct nm_delay_line {
     double *hist0;
     unsigned char *hist0_state; /* 0 not yet, 1 computing, 2 ready */
     const double *x0;           /* the initial state (owned by the caller) */
-    /* Exact mode: ring buffer of step polynomials, each step's q + 1 rows
-     * of n_read coefficients a block of the circular arena. */
+    /* Exact mode: ring buffer of step polynomials, each step's n_read
+     * states' q + 1 coefficients a block of the circular arena. */
     int cap, head, count;
     double *t_step;
     int *q_step;
@@ -441,13 +442,12 @@ const int *nm__delays_read_list(const nm_delay_line *L, int *n_read)
  * (Horner in s - t_j). */
 static double step_value(const nm_delay_line *L, int slot, int j, double s)
 {
-    const double *c = L->arena + L->off_step[slot];
-    double dt = s - L->t_step[slot];
     int q = L->q_step[slot];
-    size_t n = (size_t)L->n_read;
-    double v = c[(size_t)q * n + (size_t)j];
+    const double *c = L->arena + L->off_step[slot] + (size_t)j * (size_t)(q + 1);
+    double dt = s - L->t_step[slot];
+    double v = c[q];
     for (int r = q - 1; r >= 0; r--)
-        v = v * dt + c[(size_t)r * n + (size_t)j];
+        v = v * dt + c[r];
     return v;
 }
 

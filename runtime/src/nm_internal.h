@@ -333,7 +333,9 @@ const char *nm__delays_error(const nm_delay_line *L);
 void nm__delays_start(nm_delay_line *L, const nm_eval *ev, const double *x0, double *z0);
 /* Storage for an accepted step's polynomial ending at t, order q: the caller
  * writes d^k x_i/dt^k (t) / k! for k = 0..q, i the read states
- * (nm__delays_read_list), at [k * n_read + j] for i = list[j]. Steps older
+ * (nm__delays_read_list), at [j * (q + 1) + k] for i = list[j] (a state's
+ * coefficients together: a lookup reads one cache line, and a pool's
+ * lookups, element after element, read the block in order). Steps older
  * than t_oldest_needed minus the longest delay are dropped. NULL: out of
  * memory. */
 double *nm__delays_new_step(nm_delay_line *L, double t, int q, double t_oldest_needed);

@@ -739,6 +739,8 @@ static nm_status record_step(nm_run *r, double t)
     nm_status st;
     if ((st = step_check(r, nm__stepper_order(r->stepper, &q), "GetLastOrder")))
         return st;
+    if (q > 5) /* the delay line keeps at most 6 coefficients */
+        q = 5;
     double *c = nm__delays_new_step(r->delays, t, q, r->t_step_prev);
     if (c == NULL)
         return nm__fail(r->sim, NM_ERR_MEMORY, "out of memory for the delay history");
@@ -746,13 +748,13 @@ static nm_status record_step(nm_run *r, double t)
     const int *list = nm__delays_read_list(r->delays, &n_read);
     const double *d = N_VGetArrayPointer(r->dky);
     double fact = 1.0;
-    for (int k = 0; k <= q && k <= 5; k++) {
+    for (int k = 0; k <= q; k++) {
         if (k > 0)
             fact *= k;
         if ((st = step_check(r, nm__stepper_dky(r->stepper, t, k, r->dky), "GetDky")))
             return st;
         for (int j = 0; j < n_read; j++)
-            c[(size_t)k * (size_t)n_read + (size_t)j] = d[list[j]] / fact;
+            c[(size_t)j * (size_t)(q + 1) + (size_t)k] = d[list[j]] / fact;
     }
     /* The state where the step before ended, for take_back. */
     N_Vector keep = r->y_prev;
