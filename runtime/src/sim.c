@@ -224,14 +224,22 @@ static const char *unit_suffix(const nm_param_info *info, double *scale, char *b
     return buf;
 }
 
-nm_status nm_sim_set(nm_sim *sim, const char *name, double value)
+/* The index of param name as find_params gives it, or a negative status
+ * (no handle or name; an unknown name, with the reason on sim). */
+static int named_param(nm_sim *sim, const char *name, int *count, int *stride)
 {
     if (sim == NULL || name == NULL)
         return NM_ERR_USAGE;
+    int i = find_params(sim, name, count, stride);
+    return i < 0 ? NM_ERR_NAME : i;
+}
+
+nm_status nm_sim_set(nm_sim *sim, const char *name, double value)
+{
     int count, stride;
-    int i = find_params(sim, name, &count, &stride);
+    int i = named_param(sim, name, &count, &stride);
     if (i < 0)
-        return NM_ERR_NAME;
+        return (nm_status)i;
     const nm_param_info *info = &sim->model->params[i];
     if (!isfinite(value))
         return nm__fail(sim, NM_ERR_USAGE, "value %g of %s is not a finite number", value, name);
@@ -328,12 +336,10 @@ double nm_sim_param(const nm_sim *sim, const char *name)
 
 nm_status nm_sim_param_bounds(nm_sim *sim, const char *name, double *lo, double *hi)
 {
-    if (sim == NULL || name == NULL)
-        return NM_ERR_USAGE;
     int count, stride;
-    int i = find_params(sim, name, &count, &stride);
+    int i = named_param(sim, name, &count, &stride);
     if (i < 0)
-        return NM_ERR_NAME;
+        return (nm_status)i;
     *lo = sim->model->params[i].lo;
     *hi = sim->model->params[i].hi;
     return NM_OK;
