@@ -3,6 +3,7 @@ many times on a Dask cluster (nmc.sweep, nmc.search)."""
 from __future__ import annotations
 
 import sys
+import tempfile
 from pathlib import Path
 
 from .cluster import ClusterError
@@ -40,14 +41,18 @@ def cmd_sweep(args) -> int:
     for spec in args.vary:
         name, eq, rest = spec.partition("=")
         vary[name.strip()] = rest if eq else None
-    df = sweep(args.file, experiment=args.experiment, grid=grid or None, samples=args.samples,
-               vary=vary or None, sampler=args.sampler, seed=args.seed, metrics=args.metric,
-               settings=args.set, params_file=args.params,
-               t_end=quantity(args.t_end, "--t-end") if args.t_end else None,
-               rtol=args.rtol, atol=args.atol, delays=args.delays, pade=args.pade, out=args.out,
-               scheduler=args.scheduler, workers=args.workers, progress=not args.no_progress)
-    if args.out is None:
-        df.to_csv(sys.stdout)
+    with tempfile.TemporaryDirectory() as tmp:
+        # without --out, stdout gets the file as --out would have it
+        out = args.out if args.out is not None else Path(tmp) / "sweep.csv"
+        df = sweep(args.file, experiment=args.experiment, grid=grid or None,
+                   samples=args.samples, vary=vary or None, sampler=args.sampler, seed=args.seed,
+                   metrics=args.metric, settings=args.set, params_file=args.params,
+                   t_end=quantity(args.t_end, "--t-end") if args.t_end else None,
+                   rtol=args.rtol, atol=args.atol, delays=args.delays, pade=args.pade, out=out,
+                   scheduler=args.scheduler, workers=args.workers,
+                   progress=not args.no_progress)
+        if args.out is None:
+            sys.stdout.write(Path(out).read_text())
     failed = int((df["error"] != "").sum())
     print(f"sweep: {len(df)} points, {failed} failed" + (f", in {args.out}" if args.out else ""),
           file=sys.stderr)

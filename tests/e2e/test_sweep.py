@@ -188,3 +188,14 @@ def test_a_grid_of_python_values_must_be_finite():
     with pytest.raises(SweepError, match=r"^grid k: expected finite values, got \[1.0, nan\]$"):
         sweep(DECAY, grid={"k": [1.0, float("nan")]}, metrics=["final(x)"], workers=0,
               progress=False)
+
+
+def test_without_out_the_file_goes_to_stdout(tmp_path):
+    common = ["sweep", DECAY, "--grid", "k=1,2", "--metric", "final(x)", "--workers", "0",
+              "--no-progress"]
+    printed = nmc(*common)
+    assert printed.returncode == 0, printed.stderr
+    written = nmc(*common, "--out", tmp_path / "s.csv")
+    assert written.returncode == 0 and written.stdout == ""
+    assert printed.stdout == (tmp_path / "s.csv").read_text()
+    assert printed.stdout.splitlines()[2] == "# units: 1,1/s,1,"
