@@ -7,10 +7,13 @@
 set -euo pipefail
 repo=$(cd "$(dirname "$0")/.." && pwd)
 
-# iproute2: `ip`, which the live test needs inside its network namespace.
+# iproute2: `ip`, which the live test needs inside its network namespace;
+# openjdk-17-jdk-headless: javac and java, with which a test decodes the
+# per-model LCM frames as lcm-spy (Java) would.
 debs=(build-essential cmake pkg-config python3 python3-venv python3-pip
       libsundials-dev libsuitesparse-dev libnlopt-dev liblapacke-dev libcmocka-dev
-      liblcm-dev liblcm-bin libglib2.0-dev libjansson-dev libgsl-dev iproute2)
+      liblcm-dev liblcm-bin libglib2.0-dev libjansson-dev libgsl-dev iproute2
+      openjdk-17-jdk-headless)
 missing=()
 for p in "${debs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' || missing+=("$p")

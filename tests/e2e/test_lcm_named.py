@@ -184,8 +184,8 @@ def test_java_decodes_every_frame_by_name(logged, tmp_path):
     lcm-spy finds it by the fingerprint, on its CLASSPATH)."""
     lcm_file, log, csv, _ = logged
     jar = Path(lcm.__file__).resolve().parents[1] / "share" / "java" / "lcm.jar"
-    if shutil.which("javac") is None or not jar.is_file():
-        pytest.skip("needs javac and the lcm.jar of the lcm package")
+    # tools/setup.sh installs javac, and the lcm package ships the jar
+    assert shutil.which("javac") is not None and jar.is_file(), "javac or lcm.jar is missing"
     subprocess.run(["lcm-gen", "-j", "--jpath", str(tmp_path), str(lcm_file)], check=True)
     (tmp_path / "Read.java").write_text(JAVA_READER)
     subprocess.run(["javac", "-cp", str(jar), "-d", str(tmp_path / "classes"),
