@@ -12,7 +12,7 @@ from __future__ import annotations
 import hashlib
 import os
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 
@@ -35,7 +35,7 @@ class Setup:
     rtol: float | None = None
     atol: float | None = None
     delays: str | None = None        # "exact" or "pade:N"
-    record: tuple = field(default=())
+    record: tuple = ()
 
 
 def library_digest(data: bytes) -> str:

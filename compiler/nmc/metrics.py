@@ -51,9 +51,9 @@ def parse_metric(text: str) -> Metric:
             if node.name not in names and node.name != "pi":
                 names.append(node.name)
         elif isinstance(node, ast.Call):
-            if node.func not in _ELEMENTWISE or node.kwargs:
+            if node.func not in _numpy_funcs() or node.kwargs:
                 fail(node, f"{node.func}() cannot be used in a metric; it may use "
-                     + ", ".join(sorted(_ELEMENTWISE)))
+                     + ", ".join(sorted(_numpy_funcs())))
             if node.func in ("min", "max") and len(node.args) != 2:
                 fail(node, f"{node.func}() of one argument inside a metric: write the metric "
                      f"itself as {node.func}(...), or compare two values, {node.func}(a, b)")
@@ -147,7 +147,7 @@ def evaluate(metric: Metric, t, columns: dict, params: dict):
 
 @lru_cache(maxsize=1)
 def _numpy_funcs():
-    """The metric's functions, elementwise."""
+    """The functions a metric may call, elementwise (NumPy's and SciPy's)."""
     import numpy as np
     import scipy.special
     return {
@@ -158,11 +158,6 @@ def _numpy_funcs():
         "pow": np.power, "gammainc": scipy.special.gammainc,
         "gammaincc": scipy.special.gammaincc, "gammaincinv": scipy.special.gammaincinv,
     }
-
-
-_ELEMENTWISE = frozenset(("exp", "log", "sin", "cos", "tan", "asin", "acos", "atan", "sinh",
-                          "cosh", "tanh", "sqrt", "abs", "sign", "min", "max", "clamp", "atan2",
-                          "pow", "gammainc", "gammaincc", "gammaincinv"))
 
 
 def _values(expr, columns: dict, params: dict):

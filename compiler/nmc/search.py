@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from . import cluster
-from .simulator import SimulationError, Simulator
+from .simulator import SimulationError, model_library
 
 
 def run_start(setup: cluster.Setup, data: bytes, name: str, k: int, maxeval: int, starts: int,
@@ -31,7 +31,7 @@ def optimise(model, name: str, *, experiment: str | None = None, settings: list 
     text; raises SimulationError as the simulator's run fails, with the
     JSON in .data."""
     from tqdm import tqdm
-    data = Simulator(model).library.read_bytes()
+    data = model_library(model).read_bytes()
     setup = cluster.Setup(cluster.library_digest(data), experiment,
                           Path(params_file).read_text() if params_file else None, tuple(settings))
     driver = cluster.new_simulator(setup, data)

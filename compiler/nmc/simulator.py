@@ -62,7 +62,7 @@ class Simulator:
 
     def __init__(self, path, experiment: str | None = None):
         path = Path(path)
-        self.library = _shared_library(path).resolve()
+        self.library = model_library(path)
         """The model's shared library this simulator runs (a worker of a
         sweep loads the same file)."""
         self._lib = ctypes.CDLL(str(self.library))
@@ -389,6 +389,12 @@ class Simulator:
             lib.nm_rows_destroy(self._rows)
             lib.nm_sim_destroy(self._sim)
             self._sim = None
+
+
+def model_library(path) -> Path:
+    """The model library of path, resolved: a .so as given (once it is shown
+    to be a model), or a .nm compiled into a cached one."""
+    return _shared_library(Path(path)).resolve()
 
 
 def _shared_library(path: Path) -> Path:

@@ -115,12 +115,9 @@ def _measure(sim: Simulator, names: list, values, metrics: list, params_read: li
         if any(m.kind != "mre" for m in metrics):
             data = sim.run()
         params = {p: sim.param(p) for p in params_read}
+        cols = {f: data[f] for f in data.dtype.names} if data is not None else {}
         for i, m in enumerate(metrics):
-            if m.kind == "mre":
-                out[i] = sim.mre(pade)
-            else:
-                cols = {f: data[f] for f in data.dtype.names}
-                out[i] = evaluate(m, data["t"], cols, params)
+            out[i] = sim.mre(pade) if m.kind == "mre" else evaluate(m, data["t"], cols, params)
     except (SimulationError, MetricError) as e:
         return out, " ".join(str(e).split())
     return out, ""
@@ -185,7 +182,8 @@ def sweep(model, *, experiment: str | None = None, grid: dict | None = None,
     setup = cluster.Setup(cluster.library_digest(data), experiment,
                           Path(params_file).read_text() if params_file else None, tuple(settings),
                           t_end, rtol, atol, delays, tuple(record))
-    driver = cluster.new_simulator(setup, data)  # the settings fail here, once, if they fail
+    # the settings fail here, once, if they fail; in this process the points run on it too
+    driver = cluster.simulator(setup, data, tuple(names))
     for name, values in zip(names, zip(*points)):
         for v in (*texts.get(name, ()), min(values), max(values)):
             _check_value(driver, name, v)  # the unit as written, and the bounds
@@ -193,7 +191,8 @@ def sweep(model, *, experiment: str | None = None, grid: dict | None = None,
     dims = {n: si_dim(sim.unit(n)) for n in [*record, *params_read]}
     units = "# units: " + ",".join(["1", *(sim.unit(n) for n in names),
                                     *(metric_unit(m, dims) for m in parsed), ""])
-    first = (f"# nm {sim.version}, model {Path(str(model)).name}, {sim.model_hash}; sweep of "
+    shown = "".join(ch if ch.isprintable() else "?" for ch in Path(str(model)).name)  # one line
+    first = (f"# nm {sim.version}, model {shown}, {sim.model_hash}; sweep of "
              f"experiment {experiment or '(none)'}, {len(points)} points, spec "
              f"{_spec_digest(setup, names, points, parsed, pade)}")
     done = {}
@@ -202,8 +201,8 @@ def sweep(model, *, experiment: str | None = None, grid: dict | None = None,
         if out.exists():
             done = _done_points(out, first, header, units)
     todo = [(k, p) for k, p in enumerate(points) if k not in done]
-    writer = _Writer(out, first, header, units, append=bool(done) or (out is not None and out.exists()
-                                                                and out.stat().st_size > 0))
+    writer = _Writer(out, first, header, units,
+                     append=out is not None and out.exists() and out.stat().st_size > 0)
     try:
         for k, values, err in _execute(setup, data, names, todo, parsed, params_read, pade,
                                        scheduler, workers, progress, len(points), len(done)):
