@@ -40,6 +40,7 @@ add_library(nmrt STATIC
   src/text.c
   src/expand.c
   src/jacobian.c
+  src/pade_jacobian.c
   src/sparse.c
   src/units.c
   src/stimuli.c

@@ -18,7 +18,7 @@ from . import __version__, ast
 from .builtins import BUILTINS, STATIC_ARGS
 from .ast import TableRef, walk
 from .ir import IRModel, Quantity
-from .jacobian import jacobian
+from .jacobian import delayed_jacobian, jacobian
 from .lcmtype import lcm_type
 from .shapes import EACH, is_reduction, uses
 from .units import DIM_NAMES, PREFIXABLE, PREFIXES, SYMBOLS
@@ -388,4 +388,5 @@ def _statements(ir: IRModel, c: Emitter) -> dict:
             "time_entries": times, "deriv_lets": [lets[n] for n in ir.deriv_lets],
             "deriv": lambda q: q.deriv, "dx": lambda q: at("dx", q), "x0": lambda q: at("x0", q),
             "arrays": any(q.size for q in ir.params + ir.signals), "jac": jacobian(ir, c),
+            "jac_dv": delayed_jacobian(ir, c),
             "heap": ir.sizes(ir.lets) > HEAP_LETS}

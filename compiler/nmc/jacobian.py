@@ -61,8 +61,11 @@ class _Derivatives:
     """Values and gradients of the nodes of the right-hand side, as C
     statements appended to lines."""
 
-    def __init__(self, ir, emitter):
+    def __init__(self, ir, emitter, free_delays: int | None = None):
         self.c = emitter
+        # None: delayed values are history; else delayed value i is the
+        # variable of column free_delays + i (delayed_jacobian)
+        self.free_delays = free_delays
         self.lines: list = []
         self.n_temp = 0
         self.temps: dict = {}   # C text -> the temporary holding it
@@ -153,7 +156,10 @@ class _Derivatives:
 
     def _delayed(self, n) -> dict:
         """A delayed value is history, except where it follows its quantity
-        (a delay of 0, which a param may make it; an analysis at rest)."""
+        (a delay of 0, which a param may make it; an analysis at rest); or
+        a variable of its own (free_delays)."""
+        if self.free_delays is not None:
+            return {self.free_delays + n.index: "1.0"}
         source = self.delays[n.index].source
         self.compute(source)
         g = self.grad[id(source)]
@@ -266,25 +272,43 @@ def jacobian(ir, emitter) -> JacobianCode | None:
     rhs's names (p, x, u, v, t, ev) and write J[k] for each entry."""
     if any(q.size for q in ir.params + ir.signals) or not ir.states:
         return None
-    d = _Derivatives(ir, emitter)
+    return _entries(_Derivatives(ir, emitter), [(q.offset, q.deriv) for q in ir.states], ir)
+
+
+def delayed_jacobian(ir, emitter) -> JacobianCode | None:
+    """d(x', s)/d(x, v): the right-hand side and each delay's quantity s_i
+    (rows n + i, n the states) by the states and the delayed values v_i
+    (columns n + i) as independent variables, for the Jacobian with Padé
+    filters, whose v_i is a function of filter states and s_i. None as
+    jacobian(), or when the model has no delays."""
+    if any(q.size for q in ir.params + ir.signals) or not ir.states or not ir.delays:
+        return None
+    n = ir.sizes(ir.states)
+    rows = [(q.offset, q.deriv) for q in ir.states] + [(n + dl.index, dl.source) for dl in ir.delays]
+    return _entries(_Derivatives(ir, emitter, free_delays=n), rows, ir)
+
+
+def _entries(d: _Derivatives, rows: list, ir) -> JacobianCode | None:
+    """The statements writing J[k] for the gradients of each (row, expr) of
+    rows, or None past MAX_STATEMENTS or on a term not differentiated."""
     try:
         for name in ir.deriv_lets:
             d.ensure_let(name)
             if len(d.lines) > MAX_STATEMENTS:
                 return None
-        rows, cols, out = [], [], []
-        for q in ir.states:
-            d.compute(q.deriv)
-            for j, text in sorted(d.grad[id(q.deriv)].items()):
-                out.append(f"J[{len(rows)}] = {text};")
-                rows.append(q.offset)
+        out_rows, cols, out = [], [], []
+        for row, expr in rows:
+            d.compute(expr)
+            for j, text in sorted(d.grad[id(expr)].items()):
+                out.append(f"J[{len(out_rows)}] = {text};")
+                out_rows.append(row)
                 cols.append(j)
             if len(d.lines) > MAX_STATEMENTS:
                 return None
     except _Unsupported:
         return None
     code = _live(d.lines, out)
-    return JacobianCode(code, rows, cols) if len(code) <= MAX_STATEMENTS else None
+    return JacobianCode(code, out_rows, cols) if len(code) <= MAX_STATEMENTS else None
 
 
 def _live(lines: list, out: list) -> list:

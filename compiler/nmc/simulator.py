@@ -18,7 +18,7 @@ from pathlib import Path
 
 # The runtime's ABI (NM_ABI_VERSION in runtime/include/nm/nm.h) this module
 # was written against: the nm_model layout and the nm_sim_* calls bound below.
-ABI_VERSION = 9
+ABI_VERSION = 10
 
 
 class _Stats(ctypes.Structure):
@@ -97,6 +97,8 @@ class Simulator:
             ("nm_sim_set_delays", I, [P, I, I]),
             ("nm_sim_system_initial", I, [P, ctypes.POINTER(D)]),
             ("nm_sim_system_rhs", I, [P, D, ctypes.POINTER(D), ctypes.POINTER(D)]),
+            ("nm_sim_system_jacobian", I, [P, D, ctypes.POINTER(D), ctypes.POINTER(D)]),
+            ("nm_sim_system_scales", I, [P, ctypes.POINTER(D)]),
             ("nm_sim_jacobian", I, [P, ctypes.POINTER(D), I, ctypes.POINTER(D)]),
             ("nm_sim_initial", I, [P, ctypes.POINTER(D)]),
             ("nm_sim_param_bounds", I, [P, S, ctypes.POINTER(D), ctypes.POINTER(D)]),
@@ -311,6 +313,34 @@ class Simulator:
             self._check(lib.nm_sim_system_rhs(sim, float(t), y.ctypes.data_as(D), dy.ctypes.data_as(D)))
             return dy
         return y0, f
+
+    def system_jacobian(self, t: float, y):
+        """The Jacobian (size x size) of system()'s right-hand side at (t, y),
+        from the compiler's derivatives (with Padé delays composed with the
+        filters, which are linear)."""
+        import numpy as np
+        n = self._lib.nm_sim_system_size(self._sim)
+        if n < 0:
+            self._check(1)
+        y = np.ascontiguousarray(y, dtype=float)
+        if y.size != n:
+            raise SimulationError(f"system_jacobian: y has {y.size} values, the system {n}")
+        J = np.empty((n, n))
+        D = ctypes.POINTER(ctypes.c_double)
+        self._check(self._lib.nm_sim_system_jacobian(self._sim, float(t), y.ctypes.data_as(D),
+                                                     J.ctypes.data_as(D)))
+        return J
+
+    def system_scales(self):
+        """Each of system()'s states' typical magnitude (SI), as the solver
+        scales its tolerances and its differences."""
+        import numpy as np
+        n = self._lib.nm_sim_system_size(self._sim)
+        if n < 0:
+            self._check(1)
+        scale = np.empty(n)
+        self._check(self._lib.nm_sim_system_scales(self._sim, scale.ctypes.data_as(ctypes.POINTER(ctypes.c_double))))
+        return scale
 
     def jacobian(self, x=None, derived: bool = True):
         """d(x')/dx (n_state x n_state) at t = 0 and state x (default: the

@@ -755,6 +755,16 @@ int nm__delays_pade_order(const nm_delay_line *L)
     return L != NULL ? L->order : 0;
 }
 
+int nm__delays_pade_filter(const nm_delay_line *L, const double **a, const double **c, double *d)
+{
+    if (L == NULL || L->mode != NM_DELAY_PADE)
+        return 0;
+    *a = L->a;
+    *c = L->c;
+    *d = L->d;
+    return L->order;
+}
+
 void nm__delays_rest(nm_delay_line *L, const nm_eval *ev, const double *x, double *z)
 {
     if (L == NULL || L->mode != NM_DELAY_PADE)

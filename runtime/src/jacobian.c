@@ -174,6 +174,21 @@ int nm__derived_fill(const nm_derived *d, const nm_model *m, const nm_eval *ev, 
     return 0;
 }
 
+int nm__derived_dense(const nm_model *m, const nm_eval *ev, double t, const double *x, double *J)
+{
+    size_t n = (size_t)m->n_state;
+    double *values = malloc((m->n_jac > 0 ? (size_t)m->n_jac : 1) * sizeof *values);
+    if (values == NULL || m->jacobian(ev, t, x, values) != 0) {
+        free(values);
+        return -1;
+    }
+    memset(J, 0, n * n * sizeof *J);
+    for (int k = 0; k < m->n_jac; k++)
+        J[(size_t)m->jac_entry_row[k] * n + (size_t)m->jac_entry_col[k]] = values[k];
+    free(values);
+    return 0;
+}
+
 nm_status nm_sim_jacobian(nm_sim *sim, const double *x, int derived, double *J)
 {
     if (sim == NULL || J == NULL)
@@ -190,17 +205,9 @@ nm_status nm_sim_jacobian(nm_sim *sim, const double *x, int derived, double *J)
         return st;
     point pt;
     st = point_init(&pt, sim, x);
-    size_t n = (size_t)m->n_state;
     if (st == NM_OK && derived) {
-        double *values = malloc((m->n_jac > 0 ? (size_t)m->n_jac : 1) * sizeof *values);
-        if (values == NULL || m->jacobian(&pt.ev, 0.0, pt.x, values) != 0) {
+        if (nm__derived_dense(m, &pt.ev, 0.0, pt.x, J) != 0)
             st = nm__fail(sim, NM_ERR_MEMORY, "out of memory");
-        } else {
-            memset(J, 0, n * n * sizeof *J);
-            for (int k = 0; k < m->n_jac; k++)
-                J[(size_t)m->jac_entry_row[k] * n + (size_t)m->jac_entry_col[k]] = values[k];
-        }
-        free(values);
     } else if (st == NM_OK) {
         st = central(sim, &pt, J);
     }

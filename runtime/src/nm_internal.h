@@ -56,6 +56,11 @@ struct nm_sim {
 typedef struct nm_sparse nm_sparse;
 typedef int (*nm__rhs_fn)(double t, double *y, double *dy, void *data);
 nm_sparse *nm__sparse_create(const nm_model *generated, int n, char *why, size_t len);
+/* The pattern of n_entry entries (rows[k], cols[k]) and the diagonal. */
+nm_sparse *nm__sparse_create_entries(int n, int n_entry, const int *rows, const int *cols,
+                                     char *why, size_t len);
+/* The pattern's values from a dense column-major n x n matrix. */
+void nm__sparse_gather(const nm_sparse *S, const double *dense, double *values);
 void nm__sparse_free(nm_sparse *S);
 int nm__sparse_n_color(const nm_sparse *S);
 long nm__sparse_nnz(const nm_sparse *S);
@@ -70,6 +75,9 @@ int nm__sparse_jacobian(const nm_sparse *S, nm__rhs_fn f, void *data, double t, 
 /* The model's derived Jacobian entries all name its states (jacobian.c);
  * else NM_ERR_SOLVER with the first that does not. */
 nm_status nm__jacobian_entries_check(nm_sim *sim);
+/* The derived Jacobian at (t, x) into row-major n_state x n_state J; -1
+ * when it failed or memory ran out. */
+int nm__derived_dense(const nm_model *m, const nm_eval *ev, double t, const double *x, double *J);
 /* The model's derived Jacobian as a solver's matrix (CVODE's, KINSOL's):
  * its entries' storage and, with KLU (S), where each entry and (unit_rows)
  * each diagonal is in the pattern's values. */
@@ -369,6 +377,28 @@ void nm__delays_perturb(nm_delay_line *L, int i, double h);
 /* The delay times of this run, and the Padé order (0 in exact mode). */
 const double *nm__delays_times(const nm_delay_line *L);
 int nm__delays_pade_order(const nm_delay_line *L);
+/* The Padé filters' order, with their monic denominator a, output row c and
+ * feedthrough d (delay.c's realisation); 0 outside Padé mode. */
+int nm__delays_pade_filter(const nm_delay_line *L, const double **a, const double **c, double *d);
+
+/* The Jacobian of a run with Padé delays from the model's jacobian_dv
+ * composed with the filters (pade_jacobian.c), dense. */
+typedef struct nm_pade_jacobian nm_pade_jacobian;
+/* Checked entries and work space for the delay line L (Padé mode). */
+nm_status nm__pade_jacobian_open(nm_sim *sim, const nm_delay_line *L, nm_pade_jacobian **out);
+void nm__pade_jacobian_free(nm_pade_jacobian *P);
+/* The system's size: model and filter states. */
+int nm__pade_jacobian_size(const nm_pade_jacobian *P);
+/* J (column-major, size x size) at (t, y); -1 when jacobian_dv failed,
+ * 1 (recoverable) when an entry is not finite, else 0. */
+int nm__pade_jacobian_fill(nm_pade_jacobian *P, const nm_model *m, nm_delay_line *L,
+                           const nm_eval *ev, double t, const double *y, double *J);
+/* The structure of that J: every entry it can have (and the diagonal). */
+nm_sparse *nm__pade_jacobian_pattern(nm_pade_jacobian *P, const nm_model *m, char *why, size_t len);
+/* As nm__pade_jacobian_fill, into S's pattern's values. */
+int nm__pade_jacobian_fill_sparse(nm_pade_jacobian *P, const nm_model *m, nm_delay_line *L,
+                                  const nm_eval *ev, double t, const double *y,
+                                  const nm_sparse *S, double *values);
 /* Padé mode: z (nd * order states) at rest for the model state x. */
 void nm__delays_rest(nm_delay_line *L, const nm_eval *ev, const double *x, double *z);
 /* Typical magnitude of Padé state k (that of its delay's quantity). */

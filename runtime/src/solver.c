@@ -63,6 +63,7 @@ typedef struct nm_run {
     SUNLinearSolver LS;
     nm_sparse *sparse;         /* the Jacobian's pattern with KLU; NULL: dense */
     nm_derived derived;        /* the model's derived Jacobian (values NULL: differences) */
+    nm_pade_jacobian *pade_jac; /* with Padé delays: the derived one composed with the filters */
     nm_stepper *stepper;       /* CVODE BDF or ARKODE ESDIRK (stepper.c) */
     nm_stats stats;            /* the stepper's counters are filled in at the end (count_work) */
     double t_start;            /* wall clock at the run's start */
@@ -356,23 +357,37 @@ static int analytic_jacobian(sunrealtype t, N_Vector y, N_Vector fy, SUNMatrix J
     nm_run *r = data;
     if (r->sim->stop != NULL && *r->sim->stop != 0)
         return -1;
+    if (r->pade_jac != NULL && r->sparse != NULL) {
+        /* CVODE zeroed J, its pattern with it (SUNMatZero_Sparse) */
+        nm__sparse_pattern(r->sparse, SUNSparseMatrix_IndexPointers(J), SUNSparseMatrix_IndexValues(J));
+        return nm__pade_jacobian_fill_sparse(r->pade_jac, r->model, r->delays, &r->ev, t,
+                                             N_VGetArrayPointer(y), r->sparse,
+                                             SUNSparseMatrix_Data(J));
+    }
+    if (r->pade_jac != NULL)
+        return nm__pade_jacobian_fill(r->pade_jac, r->model, r->delays, &r->ev, t,
+                                      N_VGetArrayPointer(y), SM_DATA_D(J));
     return nm__derived_fill(&r->derived, r->model, &r->ev, t, N_VGetArrayPointer(y), r->sparse, J,
                             NULL);
 }
 
 /* Whether this run can take the model's derived Jacobian: one was
- * generated, differences were not asked for, and no Padé filter states
- * (their part of the Jacobian is not derived). */
+ * generated (with Padé filter states: the one by the delayed values, which
+ * the filters' part composes with), and differences were not asked for. */
 static int analytic_wanted(const nm_run *r)
 {
     const nm_model *m = r->model;
-    return m->jacobian != NULL && r->sim->jacobian != NM_JACOBIAN_DIFFERENCES
-           && r->n_solve == m->n_state;
+    if (r->sim->jacobian == NM_JACOBIAN_DIFFERENCES)
+        return 0;
+    return r->n_solve == m->n_state ? m->jacobian != NULL : m->jacobian_dv != NULL;
 }
 
 static nm_status use_analytic_jacobian(nm_run *r)
 {
-    nm_status st = nm__derived_open(r->sim, r->sparse, 0, &r->derived);
+    nm_status st = r->n_solve == r->model->n_state
+                       ? nm__derived_open(r->sim, r->sparse, 0, &r->derived)
+                   : r->pade_jac == NULL ? nm__pade_jacobian_open(r->sim, r->delays, &r->pade_jac)
+                                         : NM_OK;
     if (st)
         return st;
     r->stats.analytic = 1;
@@ -480,15 +495,20 @@ static nm_status linear_solver(nm_run *r, sunindextype n)
 {
     nm_status st;
     nm_linsol want = r->sim->linsol;
-    int known = r->n_solve == r->model->n_state && r->sim->generated->jac_rows != NULL;
+    /* with Padé filters the pattern is the derived Jacobian's structure */
+    int pade = r->n_solve != r->model->n_state;
+    int known = pade ? r->model->jacobian_dv != NULL : r->sim->generated->jac_rows != NULL;
     if (want == NM_LINSOL_KLU && !known)
         return nm__fail(r->sim, NM_ERR_USAGE, "--linsol klu: %s",
-                        r->n_solve != r->model->n_state
-                            ? "the Padé states' Jacobian pattern is not known; use exact delays"
-                            : "the model was generated without the Jacobian's pattern");
+                        pade ? "the Padé states' Jacobian pattern is not known (the model has no "
+                               "derived Jacobian); use exact delays"
+                             : "the model was generated without the Jacobian's pattern");
     if (known && nm__sparse_wanted(r->sim, (int)n)) {
         char why[128];
-        r->sparse = nm__sparse_create(r->sim->generated, (int)n, why, sizeof why);
+        if (pade && (st = nm__pade_jacobian_open(r->sim, r->delays, &r->pade_jac)))
+            return st;
+        r->sparse = pade ? nm__pade_jacobian_pattern(r->pade_jac, r->model, why, sizeof why)
+                         : nm__sparse_create(r->sim->generated, (int)n, why, sizeof why);
         if (r->sparse == NULL)
             return nm__fail(r->sim, NM_ERR_MEMORY, "the sparse Jacobian: %s", why);
         r->A = SUNSparseMatrix(n, n, nm__sparse_nnz(r->sparse), CSC_MAT, r->ctx);
@@ -663,6 +683,7 @@ static void run_free(nm_run *r)
         SUNMatDestroy(r->A);
     nm__sparse_free(r->sparse);
     nm__derived_close(&r->derived);
+    nm__pade_jacobian_free(r->pade_jac);
     if (r->dky != NULL)
         N_VDestroy(r->dky);
     if (r->y_last != NULL)

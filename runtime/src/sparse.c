@@ -131,50 +131,9 @@ int nm__sparse_wanted(const nm_sim *sim, int n)
     return sim->linsol == NM_LINSOL_KLU || n >= NM_SPARSE_AUTO;
 }
 
-nm_sparse *nm__sparse_create(const nm_model *generated, int n, char *why, size_t len)
+/* The pattern of the used pairs e (freed here), in CSC with its colouring. */
+static nm_sparse *from_entries(int n, entry *e, size_t used, char *why, size_t len)
 {
-    if (generated->jac_rows == NULL) {
-        nm__format(why, len, "the model was generated without the Jacobian's pattern");
-        return NULL;
-    }
-    /* The pairs (row, column): each state row's elements, and the diagonal. */
-    size_t cap = (size_t)n, used = 0;
-    entry *e = malloc(cap * sizeof *e);
-    if (e == NULL) {
-        nm__format(why, len, "out of memory");
-        return NULL;
-    }
-    for (int i = 0; i < n; i++)
-        e[used++] = (entry){i, i};
-    int row = 0; /* the state rows are the first signal rows */
-    for (int r = 0; r < generated->n_signal_row && generated->signals[r].kind == NM_SIGNAL_STATE;
-         r++, row++) {
-        const nm_signal_info *s = &generated->signals[r];
-        const nm_jac_row *J = &generated->jac_rows[row];
-        int count = s->count > 0 ? s->count : 1;
-        for (int k = 0; k < count; k++) {
-            int i = s->first + k * s->stride;
-            for (int j = 0; j < J->n; j++) {
-                int c = J->states[j] + k * (J->stride ? J->stride[j] : 0);
-                if (i < 0 || i >= n || c < 0 || c >= n) {
-                    free(e);
-                    nm__format(why, len, "the Jacobian's pattern names a state outside the model");
-                    return NULL;
-                }
-                if (used == cap) {
-                    cap *= 2;
-                    entry *more = realloc(e, cap * sizeof *e);
-                    if (more == NULL) {
-                        free(e);
-                        nm__format(why, len, "out of memory");
-                        return NULL;
-                    }
-                    e = more;
-                }
-                e[used++] = (entry){i, c};
-            }
-        }
-    }
     qsort(e, used, sizeof *e, by_col);
     nm_sparse *S = calloc(1, sizeof *S);
     long *rowptr = calloc((size_t)n + 1, sizeof *rowptr);
@@ -221,12 +180,88 @@ nm_sparse *nm__sparse_create(const nm_model *generated, int n, char *why, size_t
     return S;
 }
 
+nm_sparse *nm__sparse_create(const nm_model *generated, int n, char *why, size_t len)
+{
+    if (generated->jac_rows == NULL) {
+        nm__format(why, len, "the model was generated without the Jacobian's pattern");
+        return NULL;
+    }
+    /* The pairs (row, column): each state row's elements, and the diagonal. */
+    size_t cap = (size_t)n, used = 0;
+    entry *e = malloc(cap * sizeof *e);
+    if (e == NULL) {
+        nm__format(why, len, "out of memory");
+        return NULL;
+    }
+    for (int i = 0; i < n; i++)
+        e[used++] = (entry){i, i};
+    int row = 0; /* the state rows are the first signal rows */
+    for (int r = 0; r < generated->n_signal_row && generated->signals[r].kind == NM_SIGNAL_STATE;
+         r++, row++) {
+        const nm_signal_info *s = &generated->signals[r];
+        const nm_jac_row *J = &generated->jac_rows[row];
+        int count = s->count > 0 ? s->count : 1;
+        for (int k = 0; k < count; k++) {
+            int i = s->first + k * s->stride;
+            for (int j = 0; j < J->n; j++) {
+                int c = J->states[j] + k * (J->stride ? J->stride[j] : 0);
+                if (i < 0 || i >= n || c < 0 || c >= n) {
+                    free(e);
+                    nm__format(why, len, "the Jacobian's pattern names a state outside the model");
+                    return NULL;
+                }
+                if (used == cap) {
+                    cap *= 2;
+                    entry *more = realloc(e, cap * sizeof *e);
+                    if (more == NULL) {
+                        free(e);
+                        nm__format(why, len, "out of memory");
+                        return NULL;
+                    }
+                    e = more;
+                }
+                e[used++] = (entry){i, c};
+            }
+        }
+    }
+    return from_entries(n, e, used, why, len);
+}
+
+nm_sparse *nm__sparse_create_entries(int n, int n_entry, const int *rows, const int *cols,
+                                     char *why, size_t len)
+{
+    size_t used = 0;
+    entry *e = malloc(((size_t)n + (size_t)n_entry + 1) * sizeof *e);
+    if (e == NULL) {
+        nm__format(why, len, "out of memory");
+        return NULL;
+    }
+    for (int i = 0; i < n; i++)
+        e[used++] = (entry){i, i};
+    for (int k = 0; k < n_entry; k++) {
+        if (rows[k] < 0 || rows[k] >= n || cols[k] < 0 || cols[k] >= n) {
+            free(e);
+            nm__format(why, len, "the Jacobian's pattern names a state outside the system");
+            return NULL;
+        }
+        e[used++] = (entry){rows[k], cols[k]};
+    }
+    return from_entries(n, e, used, why, len);
+}
+
 void nm__sparse_pattern(const nm_sparse *S, sunindextype *colptr, sunindextype *rowval)
 {
     for (int j = 0; j <= S->n; j++)
         colptr[j] = S->colptr[j];
     for (long p = 0; p < S->nnz; p++)
         rowval[p] = S->rowval[p];
+}
+
+void nm__sparse_gather(const nm_sparse *S, const double *dense, double *values)
+{
+    for (int j = 0; j < S->n; j++)
+        for (long p = S->colptr[j]; p < S->colptr[j + 1]; p++)
+            values[p] = dense[(size_t)j * (size_t)S->n + (size_t)S->rowval[p]];
 }
 
 double nm__sparse_min_inc(const nm_sparse *S, double h, const double *fy, const double *ewt)

@@ -76,3 +76,65 @@ nm_status nm_sim_system_rhs(nm_sim *sim, double t, const double *y, double *dy)
     nm__delays_free(L);
     return st;
 }
+
+nm_status nm_sim_system_scales(nm_sim *sim, double *scale)
+{
+    if (sim == NULL || scale == NULL)
+        return NM_ERR_USAGE;
+    sim->error[0] = '\0';
+    const nm_model *m = sim->model;
+    nm_eval ev;
+    nm_stim_check check;
+    nm_delay_line *L;
+    nm_status st = system_open(sim, 0.0, &ev, &check, &L);
+    for (int i = 0; st == NM_OK && i < m->n_state; i++)
+        scale[i] = m->state_scale != NULL ? m->state_scale[i] : 1.0;
+    for (int k = 0; st == NM_OK && k < nm__delays_n_aug(L); k++)
+        scale[m->n_state + k] = nm__delays_state_scale(L, k);
+    nm__delays_free(L);
+    return st;
+}
+
+/* The derived Jacobian composed with the Padé filters into row-major J. */
+static nm_status pade_jacobian(nm_sim *sim, nm_delay_line *L, const nm_eval *ev, double t,
+                               const double *y, double *J)
+{
+    nm_pade_jacobian *P = NULL;
+    nm_status st = nm__pade_jacobian_open(sim, L, &P);
+    if (st != NM_OK)
+        return st;
+    size_t n = (size_t)nm__pade_jacobian_size(P);
+    double *col_major = malloc(n * n * sizeof *col_major);
+    if (col_major == NULL)
+        st = nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    else if (nm__pade_jacobian_fill(P, sim->model, L, ev, t, y, col_major) < 0)
+        st = nm__fail(sim, NM_ERR_SOLVER, "the derived Jacobian failed at t = %g s", t);
+    for (size_t i = 0; st == NM_OK && i < n; i++)
+        for (size_t j = 0; j < n; j++)
+            J[i * n + j] = col_major[j * n + i];
+    free(col_major);
+    nm__pade_jacobian_free(P);
+    return st;
+}
+
+nm_status nm_sim_system_jacobian(nm_sim *sim, double t, const double *y, double *J)
+{
+    if (sim == NULL || y == NULL || J == NULL)
+        return NM_ERR_USAGE;
+    sim->error[0] = '\0';
+    const nm_model *m = sim->model;
+    if (m->n_delay > 0 ? m->jacobian_dv == NULL : m->jacobian == NULL)
+        return nm__fail(sim, NM_ERR_USAGE, "the model has no derived Jacobian (arrays, or a "
+                        "stimulus of a state): the solver takes differences");
+    nm_eval ev;
+    nm_stim_check check;
+    nm_delay_line *L;
+    nm_status st = system_open(sim, t, &ev, &check, &L);
+    if (st == NM_OK && m->n_delay == 0 && (st = nm__jacobian_entries_check(sim)) == NM_OK
+        && nm__derived_dense(m, &ev, t, y, J) != 0)
+        st = nm__fail(sim, NM_ERR_SOLVER, "the derived Jacobian failed at t = %g s (or out of memory)", t);
+    else if (st == NM_OK && m->n_delay > 0)
+        st = pade_jacobian(sim, L, &ev, t, y, J);
+    nm__delays_free(L);
+    return st;
+}

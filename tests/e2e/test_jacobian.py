@@ -78,11 +78,14 @@ def test_runs_with_derived_and_differenced_jacobians_agree(model, experiment):
         np.testing.assert_allclose(derived[name], differences[name], rtol=0, atol=1e-4 * peak + 1e-12)
 
 
-def test_pade_delays_take_differences(sim):
-    out = sim("he2001_single", "--experiment", "ramp_hold", "--delays", "pade:3", "--stats",
-              "--out", "/dev/null")
-    assert out.code == 0
-    assert "Jacobians (by differences)" in out.stderr
+def test_pade_delays_take_the_derived_jacobian(sim):
+    """With Padé delays the solver composes the derivatives with the filters,
+    and differences only when asked."""
+    for flags, how in (((), "derived"), (("--jacobian", "differences"), "by differences")):
+        out = sim("he2001_single", "--experiment", "ramp_hold", "--delays", "pade:3", "--stats",
+                  "--out", "/dev/null", *flags)
+        assert out.code == 0
+        assert f"Jacobians ({how})" in out.stderr
 
 
 def test_jacobian_flag_refuses_an_unknown_kind(sim):
@@ -108,3 +111,52 @@ def test_kinsol_with_the_derived_jacobian_finds_the_same_rest(sim, exe):
     assert derived.keys() == differences.keys()
     for name, v in differences.items():
         assert derived[name] == pytest.approx(v, rel=1e-9, abs=1e-12 * max(1.0, abs(v))), name
+
+
+def _central(f, t, y, floor, step):
+    """d f/dy by central differences extrapolated from steps h and h/2 (as
+    runtime/src/jacobian.c's), h = step max(|y_j|, floor_j); and the bound
+    on their rounding error, 16 eps |f_i| / h_j (each difference's rounding
+    is eps |f_i| / h, the extrapolation multiplies that at h/2 by 3)."""
+    def columns(scale):
+        J = np.empty((y.size, y.size))
+        for j in range(y.size):
+            h = scale * step * max(abs(y[j]), floor[j])
+            yp, ym = y.copy(), y.copy()
+            yp[j] += h
+            ym[j] -= h
+            J[:, j] = (f(t, yp) - f(t, ym)) / (2 * h)
+        return J
+    h = step * np.maximum(np.abs(y), floor)
+    rounding = 16 * np.finfo(float).eps * np.abs(f(t, y))[:, None] / h[None, :]
+    return (4 * columns(0.5) - columns(1.0)) / 3, rounding
+
+
+# The differences' step, relative: the error of the extrapolated difference
+# is of order STEP^4, its rounding eps / STEP (bounded in _central).
+STEP = 1e-4
+DELAYED = [p for p in MODELS if p.name not in ARRAYS and "delay" in p.read_text()]
+
+
+@pytest.mark.parametrize("path", DELAYED, ids=lambda p: p.name)
+def test_derived_jacobian_with_pade_filters_equals_central_differences(path):
+    """With Padé delays the solver's Jacobian is the model's derivatives by
+    states and delayed values composed with the filters (runtime/src/
+    pade_jacobian.c): it equals central differences of the whole system's
+    right-hand side, model and filter states, at its initial state and at
+    states moved from it, to the tolerances above."""
+    sim = Simulator(path)
+    sim.delays("pade:3")
+    y0, f = sim.system()
+    # a model state's floor is jacobian.c's, a thousandth of its typical
+    # size; a filter state's its typical size: it is 0 at rest, enters
+    # linearly, and a thousandth of it is a step at rounding level
+    floor = sim.system_scales()
+    floor[:sim.initial().size] *= 1e-3
+    rng = np.random.default_rng(11)
+    for y in [y0] + [_states(y0, rng) for _ in range(2)]:
+        derived, (central, rounding) = sim.system_jacobian(0.0, y), _central(f, 0.0, y, floor, STEP)
+        row = np.abs(central).max(axis=1, keepdims=True)
+        bad = np.abs(derived - central) > RTOL * np.abs(central) + ROW_TOL * row + ATOL + rounding
+        i, j = np.argwhere(bad)[0] if bad.any() else (0, 0)
+        assert not bad.any(), f"{path.name}: J[{i},{j}] = {derived[i, j]!r}, differences {central[i, j]!r}"

@@ -217,7 +217,7 @@ typedef struct nm_lcm_field {
 /** The layout of nm_model (and of the generated code that fills it): a model
  * is run only by a runtime of the same version. Raised with any change to
  * nm_model or to what generated code may call. */
-#define NM_ABI_VERSION 9
+#define NM_ABI_VERSION 10
 
 /** The model, filled in by generated code. Signals: states, inputs, lets, outputs. */
 typedef struct nm_model {
@@ -311,6 +311,15 @@ typedef struct nm_model {
     uint64_t lcm_fingerprint;    /* lcm-gen's fingerprint of the type */
     int n_lcm_field;
     const nm_lcm_field *lcm_fields;
+
+    /** With delays: d(x', s)/d(x, v), the right-hand side (rows < n_state)
+     * and each delay's quantity s_i (row n_state + i) by the states (columns
+     * < n_state) and the delayed values v_i (column n_state + i) as
+     * variables of their own: J[k] is entry (jac_dv_row[k], jac_dv_col[k]).
+     * The runtime composes it with the Padé filters (NULL: differences). */
+    int n_jac_dv;
+    const int *jac_dv_row, *jac_dv_col;
+    int (*jacobian_dv)(const nm_eval *ev, double t, const double *x, double *J);
 } nm_model;
 
 /** libnmrt's own version ("0.8.0"), to compare with a model's nm_version. */
@@ -542,6 +551,12 @@ nm_status nm_sim_set_max_step(nm_sim *sim, double max_step);
 int nm_sim_system_size(nm_sim *sim);
 nm_status nm_sim_system_initial(nm_sim *sim, double *y);
 nm_status nm_sim_system_rhs(nm_sim *sim, double t, const double *y, double *dy);
+/** The system's Jacobian d(dy)/dy (row-major, size x size) at (t, y) from the
+ * compiler's derivatives, with Padé delays composed with the filters. */
+nm_status nm_sim_system_jacobian(nm_sim *sim, double t, const double *y, double *J);
+/** Each of the system's states' typical magnitude (SI; filter states: their
+ * quantity's over their weight in the output), as the solver scales them. */
+nm_status nm_sim_system_scales(nm_sim *sim, double *scale);
 /** The time stepper for the runs that follow (nm_method). */
 void nm_sim_set_method(nm_sim *sim, nm_method method);
 /** How the solver gets the Jacobian for the runs that follow (nm_jacobian). */
