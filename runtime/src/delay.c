@@ -80,6 +80,7 @@ struct nm_delay_line {
     double *shift;
     unsigned char *shift_kink;
     /* Padé mode. */
+    int *inner_first;           /* nd: the delays, each after those nested in it */
     int order;
     double a[8], c[8], d;       /* monic denominator, output row, feedthrough */
     const double *z;            /* current filter states (nd * order) */
@@ -200,6 +201,41 @@ static double reach(const nm_model *m, const double *T, int i, int depth)
     return T[i] + inner;
 }
 
+/* Delay i into order after the delays nested in it (seen: 0 not yet, 1 on
+ * the path, 2 placed); -1 on a cycle, which the compiler rejects. */
+static int nest(const nm_model *m, int i, unsigned char *seen, int *order, int *k, int depth)
+{
+    if (seen[i] == 2)
+        return 0;
+    if (seen[i] == 1 || depth > NM_DELAY_DEPTH)
+        return -1;
+    seen[i] = 1;
+    for (int j = 0; j < m->delays[i].n_inner; j++) {
+        int inner = m->delays[i].inner[j];
+        if (inner < 0 || inner >= m->n_delay || nest(m, inner, seen, order, k, depth + 1) < 0)
+            return -1;
+    }
+    seen[i] = 2;
+    order[(*k)++] = i;
+    return 0;
+}
+
+/* Padé mode: the filters' coefficients and their nesting order (a filter
+ * whose quantity reads another delay starts at rest after that one). */
+static nm_status pade_create(nm_sim *sim, nm_delay_line *L, int order)
+{
+    pade_coefficients(L, order);
+    L->inner_first = malloc((size_t)L->nd * sizeof *L->inner_first);
+    unsigned char *seen = calloc((size_t)L->nd, 1);
+    int k = 0, bad = L->inner_first == NULL || seen == NULL;
+    for (int i = 0; i < L->nd && !bad; i++)
+        bad = nest(L->model, i, seen, L->inner_first, &k, 0) < 0;
+    free(seen);
+    if (L->inner_first == NULL)
+        return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    return bad ? nm__fail(sim, NM_ERR_SOLVER, "model error: the delays nest in a cycle") : NM_OK;
+}
+
 nm_status nm__delays_create(nm_sim *sim, nm_delay_mode mode, int order, double t_end,
                             nm_delay_line **out)
 {
@@ -259,10 +295,8 @@ nm_status nm__delays_create(nm_sim *sim, nm_delay_mode mode, int order, double t
         if (r > L->t_max)
             L->t_max = r;
     }
-    if (mode == NM_DELAY_PADE) {
-        pade_coefficients(L, order);
-        return NM_OK;
-    }
+    if (mode == NM_DELAY_PADE)
+        return pade_create(sim, L, order);
     if (build_shifts(L, t_end) < 0)
         return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
     L->cap = 64;
@@ -299,6 +333,7 @@ void nm__delays_free(nm_delay_line *L)
     free(L->hist0_state);
     free(L->hist0);
     free(L->T);
+    free(L->inner_first);
     free(L);
 }
 
@@ -527,11 +562,12 @@ void nm__delays_start(nm_delay_line *L, const nm_eval *ev, const double *x0, dou
             c[j] = x0[L->read_list[j]];
         return;
     }
-    /* Padé: each filter at rest at the value its quantity has before t = 0.
-     * Inner delays have lower indices (the compiler numbers them first), so
-     * a source that contains one sees that filter already at rest. */
+    /* Padé: each filter at rest at the value its quantity has before t = 0,
+     * inner delays first, so that a source that reads one sees that filter
+     * already at rest. */
     L->z = z0;
-    for (int i = 0; i < L->nd; i++) {
+    for (int o = 0; o < L->nd; o++) {
+        int i = L->inner_first[o];
         L->stamp++;
         double h = L->model->delays[i].has_history && !L->no_history
                        ? L->model->delay_history(ev, i, 0.0)
@@ -755,13 +791,15 @@ int nm__delays_pade_order(const nm_delay_line *L)
     return L != NULL ? L->order : 0;
 }
 
-int nm__delays_pade_filter(const nm_delay_line *L, const double **a, const double **c, double *d)
+int nm__delays_pade_filter(const nm_delay_line *L, const double **a, const double **c, double *d,
+                           const int **inner_first)
 {
     if (L == NULL || L->mode != NM_DELAY_PADE)
         return 0;
     *a = L->a;
     *c = L->c;
     *d = L->d;
+    *inner_first = L->inner_first;
     return L->order;
 }
 
@@ -770,7 +808,8 @@ void nm__delays_rest(nm_delay_line *L, const nm_eval *ev, const double *x, doubl
     if (L == NULL || L->mode != NM_DELAY_PADE)
         return;
     L->z = z;
-    for (int i = 0; i < L->nd; i++) {
+    for (int o = 0; o < L->nd; o++) { /* inner delays first, as in nm__delays_start */
+        int i = L->inner_first[o];
         L->stamp++;
         double *zi = z + (size_t)i * (size_t)L->order;
         memset(zi, 0, (size_t)L->order * sizeof *zi);

@@ -378,8 +378,10 @@ void nm__delays_perturb(nm_delay_line *L, int i, double h);
 const double *nm__delays_times(const nm_delay_line *L);
 int nm__delays_pade_order(const nm_delay_line *L);
 /* The Padé filters' order, with their monic denominator a, output row c and
- * feedthrough d (delay.c's realisation); 0 outside Padé mode. */
-int nm__delays_pade_filter(const nm_delay_line *L, const double **a, const double **c, double *d);
+ * feedthrough d (delay.c's realisation), and the delays in nesting order
+ * (each after those its quantity reads); 0 outside Padé mode. */
+int nm__delays_pade_filter(const nm_delay_line *L, const double **a, const double **c, double *d,
+                           const int **inner_first);
 
 /* The Jacobian of a run with Padé delays from the model's jacobian_dv
  * composed with the filters (pade_jacobian.c), dense. */

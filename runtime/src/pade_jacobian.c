@@ -26,27 +26,10 @@ struct nm_pade_jacobian {
     double *ds, *dv;           /* nd rows of width: ds_i/d(x, z), dv_i/d(x, z) */
     double *row;               /* width: one row of x' */
     double *dense;             /* width^2, for a sparse J (allocated when first needed) */
-    int *eval_order;           /* nd: the delays, each after those nested in it */
+    const int *inner_first;    /* nd: the delays, each after those nested in it */
     int *first;                /* nd + 1: delay i's entries are first[i] .. first[i + 1] - 1 */
 };
 
-/* Delay i after the delays nested in it (depth guards a malformed model). */
-static int visit(const nm_model *m, int i, unsigned char *seen, int *order, int *k, int depth)
-{
-    if (seen[i] == 2)
-        return 0;
-    if (seen[i] == 1 || depth > m->n_delay)
-        return -1;
-    seen[i] = 1;
-    for (int j = 0; j < m->delays[i].n_inner; j++) {
-        int inner = m->delays[i].inner[j];
-        if (inner < 0 || inner >= m->n_delay || visit(m, inner, seen, order, k, depth + 1) < 0)
-            return -1;
-    }
-    seen[i] = 2;
-    order[(*k)++] = i;
-    return 0;
-}
 
 nm_status nm__pade_jacobian_open(nm_sim *sim, const nm_delay_line *L, nm_pade_jacobian **out)
 {
@@ -67,7 +50,7 @@ nm_status nm__pade_jacobian_open(nm_sim *sim, const nm_delay_line *L, nm_pade_ja
         return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
     P->n = n;
     P->nd = nd;
-    P->order = nm__delays_pade_filter(L, &P->a, &P->c, &P->d);
+    P->order = nm__delays_pade_filter(L, &P->a, &P->c, &P->d, &P->inner_first);
     P->T = nm__delays_times(L);
     P->width = n + nd * P->order;
     size_t rows = (size_t)(nd > 0 ? nd : 1) * (size_t)P->width;
@@ -75,18 +58,12 @@ nm_status nm__pade_jacobian_open(nm_sim *sim, const nm_delay_line *L, nm_pade_ja
     P->ds = malloc(rows * sizeof *P->ds);
     P->dv = malloc(rows * sizeof *P->dv);
     P->row = malloc((size_t)P->width * sizeof *P->row);
-    P->eval_order = malloc((size_t)(nd > 0 ? nd : 1) * sizeof *P->eval_order);
     P->first = malloc((size_t)(nd + 1) * sizeof *P->first);
-    unsigned char *seen = calloc((size_t)(nd > 0 ? nd : 1), 1);
-    if (!P->values || !P->ds || !P->dv || !P->row || !P->eval_order || !P->first || !seen) {
-        free(seen);
+    if (!P->values || !P->ds || !P->dv || !P->row || !P->first) {
         nm__pade_jacobian_free(P);
         return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
     }
-    int k = 0, bad = 0;
-    for (int i = 0; i < nd && !bad; i++)
-        bad = visit(m, i, seen, P->eval_order, &k, 0) < 0;
-    free(seen);
+    int bad = 0;
     for (int i = 0, e = 0; i <= nd; i++) {
         while (e < m->n_jac_dv && m->jac_dv_row[e] < n + i)
             e++;
@@ -118,7 +95,6 @@ void nm__pade_jacobian_free(nm_pade_jacobian *P)
     free(P->dv);
     free(P->row);
     free(P->dense);
-    free(P->eval_order);
     free(P->first);
     free(P);
 }
@@ -144,7 +120,7 @@ static void compose(nm_pade_jacobian *P, const nm_model *m, const double *values
     /* ds_i = ds_i/dx + sum over inner k of ds_i/dv_k dv_k, inner delays
      * first, so that each dv_k is complete when s_i reads it */
     for (int o = 0; o < nd; o++) {
-        int i = P->eval_order[o];
+        int i = P->inner_first[o];
         double *ds = P->ds + (size_t)i * (size_t)w, *dv = P->dv + (size_t)i * (size_t)w;
         for (int k = P->first[i]; k < P->first[i + 1]; k++) {
             int col = m->jac_dv_col[k];

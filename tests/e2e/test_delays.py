@@ -246,3 +246,19 @@ def test_a_jump_in_a_derivative_is_passed_with_delays(nmc_build, t_jump):
     t, x = r.column("t"), r.column("x")
     want = np.where(t >= t_jump, 8 * (1 - np.exp(-(t - t_jump))), 0.0)
     assert np.max(np.abs(x - want)) < 1e-4
+
+
+@pytest.mark.parametrize("order", [1, 3, 8])
+def test_pade_filters_of_nested_delays_start_at_rest(order):
+    """delayed_input.nm: y_late = delay(y, T1) is read inside delay(y_late, T2),
+    and the compiler numbers the outer delay before the inner one. The filters
+    start at rest inner first, so at t = 0 every filter state stands still
+    and y' = -k y = -1 1/s (when the outer filter was started first, from the
+    inner one's zero output, y' was +3 and a filter moved at 3.3/s)."""
+    sim = Simulator(HERE / "models" / "delayed_input.nm")
+    sim.delays(f"pade:{order}")
+    y0, f = sim.system()
+    dy = f(0.0, y0)
+    n = sim.initial().size
+    assert dy[1] == pytest.approx(-1.0, abs=1e-12)
+    assert np.abs(dy[n:]).max() <= 1e-12
