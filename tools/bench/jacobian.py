@@ -33,6 +33,11 @@ CASES = [
     ("he2001_pair", "perturbation", ["--t-end", "4"]),
     ("stance", "push_hat", []),
     ("stance", "nudge", []),
+    # Padé filters: the derived Jacobian composed with them (pade_jacobian.c),
+    # KLU in the structure it gives from 32 states, against coloured differences
+    ("he2001_single", "ramp_hold", ["--delays", "pade:3"]),
+    ("he2001_pair", "drive_step", ["--delays", "pade:3"]),
+    ("stance", "push_hat", ["--delays", "pade:5"]),
 ]
 
 
