@@ -10,8 +10,8 @@
  *   x' = A0 x + B0 u + F d,   y = C0 x + D0 u + G d,
  *   d  = E(w) (S x + Su u + Sd d),   E = diag(e^(-jw T_i)),
  * which is exact in the frequency domain and, with E = I, gives the DC gain.
- * In Padé mode the augmented system (model and filter states) is
- * differentiated as it stands.
+ * In Padé mode the augmented system (model and filter states) is assembled
+ * from these pieces and the filters' own, known, matrices.
  */
 #include <complex.h>
 #include <float.h>
@@ -42,11 +42,10 @@ typedef struct nm_point {
     nm_sim *sim;
     const nm_model *m;
     nm_eval ev;
-    nm_delay_line *L;          /* steady (or Padé, for the augmented model) */
-    int n_aug;                 /* Padé states after the model's */
+    nm_delay_line *L;          /* exact delays, steady (transparent or frozen) */
     double *u;                 /* n_input held values (the override) */
     double *y;                 /* n_signal */
-    double *f;                 /* n_state + n_aug */
+    double *f;                 /* n_state */
     const unsigned char *fixed; /* states held fixed in nm__rest (NULL: none) */
     unsigned char *pinned;     /* fixed, or frozen (x' = 0 whatever x): pinned to pin */
     double *pin;
@@ -73,24 +72,29 @@ static double state_scale(const nm_model *m, int i)
     return s > 0.0 && isfinite(s) ? s : 1.0;
 }
 
+/* Delay i's typical magnitude (that of its quantity, as a Padé state's). */
+static double delay_scale(const nm_model *m, int i)
+{
+    double s = m->delays[i].scale;
+    return s > 0.0 && isfinite(s) ? s : 1.0;
+}
+
 /* The held inputs: hold (n_input values, NaN: as bound; NULL: all as bound),
- * the others at the experiment's values at t = 0 (point_hold_inputs). */
-static nm_status point_init(nm_point *pt, nm_sim *sim, nm_delay_mode mode, int order,
-                            const double *hold)
+ * the others at the experiment's values at t = 0 (point_hold_inputs); the
+ * delays transparent (x(t - T) = x) until nm_linearise freezes them. */
+static nm_status point_init(nm_point *pt, nm_sim *sim, const double *hold)
 {
     const nm_model *m = sim->model;
     memset(pt, 0, sizeof *pt);
     pt->sim = sim;
     pt->m = m;
-    nm_status st = nm__delays_create(sim, mode, order, 0.0, &pt->L);
+    nm_status st = nm__delays_create(sim, NM_DELAY_EXACT, 0, 0.0, &pt->L);
     if (st)
         return st;
-    if (mode == NM_DELAY_EXACT)
-        nm__delays_steady(pt->L, NULL);
-    pt->n_aug = nm__delays_n_aug(pt->L);
+    nm__delays_steady(pt->L, NULL);
     size_t ni = m->n_input > 0 ? (size_t)m->n_input : 1;
     size_t ns = m->n_signal > 0 ? (size_t)m->n_signal : 1;
-    size_t nf = (size_t)(m->n_state + pt->n_aug) + 1;
+    size_t nf = (size_t)m->n_state + 1;
     pt->u = malloc(ni * sizeof *pt->u);
     pt->y = malloc(ns * sizeof *pt->y);
     pt->f = malloc(nf * sizeof *pt->f);
@@ -119,9 +123,9 @@ static void point_hold_inputs(nm_point *pt, const double *x)
             pt->u[i] = pt->y[m->n_state + i];
 }
 
-/* f = x' at (0, x); x has n_state + n_aug entries. A sampled state's rate
- * is (next - x) / T: zero where it is its own next value, which is its rest
- * (and the map's fixed point stable when the map is). */
+/* f = x' at (0, x). A sampled state's rate is (next - x) / T: zero where
+ * it is its own next value, which is its rest (and the map's fixed point
+ * stable when the map is). */
 static void point_rhs(nm_point *pt, const double *x, double *f)
 {
     const nm_model *m = pt->m;
@@ -208,12 +212,12 @@ static void kin_quiet(int code, const char *module, const char *function, char *
 }
 
 /* Whether KINSOL takes the model's derivatives (1; their storage set up),
- * differences (0: none were generated, --jacobian differences, or Padé
- * states), or -1 when out of memory or a model's entries are wrong. */
+ * differences (0: none were generated, or --jacobian differences), or -1
+ * when out of memory or a model's entries are wrong. */
 static int derived_jacobian(nm_point *pt)
 {
     const nm_model *m = pt->m;
-    if (m->jacobian == NULL || pt->sim->jacobian == NM_JACOBIAN_DIFFERENCES || pt->n_aug > 0
+    if (m->jacobian == NULL || pt->sim->jacobian == NM_JACOBIAN_DIFFERENCES
         || m->n_sampled > 0) /* (a sampled state's rest equation is not its rate of 0) */
         return 0;
     return nm__derived_open(pt->sim, pt->sparse, 1, &pt->derived) == NM_OK ? 1 : -1;
@@ -285,7 +289,7 @@ static int pin_states(nm_point *pt, const double *x)
     pt->pinned = calloc((size_t)n + 1, 1);
     pt->pin = malloc(((size_t)n + 1) * sizeof *pt->pin);
     double *xp = malloc(((size_t)n + 1) * sizeof *xp), *f0 = malloc(((size_t)n + 1) * sizeof *f0);
-    double *f1 = malloc(((size_t)n + pt->n_aug + 1) * sizeof *f1);
+    double *f1 = malloc(((size_t)n + 1) * sizeof *f1);
     if (!pt->pinned || !pt->pin || !xp || !f0 || !f1) {
         free(xp), free(f0), free(f1);
         return -1;
@@ -394,7 +398,7 @@ static nm_status equilibrium_rest(nm_sim *sim, const double *hold, double *x, nm
     if (x0 == NULL)
         return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
     nm_point pt;
-    nm_status st = point_init(&pt, sim, NM_DELAY_EXACT, 0, hold);
+    nm_status st = point_init(&pt, sim, hold);
     if (st == NM_OK) {
         m->initial(&pt.ev, x);
         memcpy(x0, x, (size_t)m->n_state * sizeof *x0);
@@ -494,7 +498,6 @@ typedef struct fd_target {
     double *x;                 /* n_x, perturbed in place */
     const int *outputs;
     int p;
-    int aug;                   /* include Padé states */
 } fd_target;
 
 static void eval_f_y(fd_target *t, double *f, double *y)
@@ -526,11 +529,189 @@ static void fd_column(fd_target *t, double *v, double h, int nf, double *df, int
         dy[(size_t)k * (size_t)ldy + (size_t)col] = (yp[k] - ym[k]) / (2 * h);
 }
 
-/* The delayed quantities s_i at (x, u) with the inner delays frozen. */
-static void eval_sources(nm_point *pt, const double *x, double *s)
+/* The delayed quantities s_i at (x, u) with the inner delays frozen, for
+ * the delays marked in which (NULL: all). */
+static void eval_sources(nm_point *pt, const double *x, const unsigned char *which, double *s)
 {
     for (int i = 0; i < pt->m->n_delay; i++)
-        s[i] = pt->m->delay_source(&pt->ev, i, 0.0, x);
+        if (which == NULL || which[i])
+            s[i] = pt->m->delay_source(&pt->ev, i, 0.0, x);
+}
+
+/* which[i] = whether delay i's quantity reads state j (inner 0) or delay j's
+ * value (inner 1), as the compiler lists its reads (a superset: a delay's
+ * states include its inner delays'); 0 if none does. S and Sd are zero
+ * elsewhere, so only these are differenced. */
+static int sources_reading(const nm_model *m, int inner, int j, unsigned char *which)
+{
+    int any = 0;
+    for (int i = 0; i < m->n_delay; i++) {
+        const nm_delay_info *d = &m->delays[i];
+        const int *list = inner ? d->inner : d->states;
+        int len = inner ? d->n_inner : d->n_states;
+        which[i] = !inner && list == NULL; /* (NULL states: it may read any) */
+        for (int k = 0; list != NULL && k < len && !which[i]; k++)
+            which[i] = list[k] == j;
+        any |= which[i];
+    }
+    return any;
+}
+
+/* out[j] += sum_k g[k] V[k][off + j] for j < len: how a row (of F or G, nd
+ * entries g) responds to the columns off.. of V, the delayed values' map. */
+static void add_through_delays(const double *g, int nd, const double *V, int cols, int off,
+                               int len, double *out)
+{
+    for (int k = 0; k < nd; k++)
+        for (int j = 0; g[k] != 0.0 && j < len; j++)
+            out[j] += g[k] * V[(size_t)k * (size_t)cols + (size_t)(off + j)];
+}
+
+/* Delay i after the delays its quantity reads (Sd[i][j] != 0, nd x nd), in
+ * order[(*k)++]; mark: 0 not seen, 1 being placed, 2 placed. -1 on a cycle. */
+static int place_after_inner(const double *Sd, int nd, int i, unsigned char *mark, int *order,
+                             int *k)
+{
+    mark[i] = 1;
+    for (int j = 0; j < nd; j++) {
+        if (Sd[(size_t)i * (size_t)nd + (size_t)j] == 0.0 || mark[j] == 2)
+            continue;
+        if (mark[j] == 1 || place_after_inner(Sd, nd, j, mark, order, k) != 0)
+            return -1;
+    }
+    mark[i] = 2;
+    order[(*k)++] = i;
+    return 0;
+}
+
+/* Padé mode: replace A, B, C, D by those of the augmented system, the
+ * model's states and then the N filter states of each delay of T > 0 (a
+ * delay of 0 has none: its value is its quantity, as in nm_delayed),
+ * assembled from the delay-resolved pieces instead of differencing the
+ * augmented system again (2 (n + nd N) more right-hand sides). The filters
+ * are linear and known (nm__pade_filter), and at rest each passes its
+ * quantity (v_i = s_i), so the pieces taken with the delayed values frozen
+ * there hold at the augmented system's rest too. With w = (x, z, u):
+ *   ds = S dx + Su du + Sd dv,  dv = Cf dz + Dd ds
+ * (Cf: the filters' output rows c; Dd_i = d, or 1 for a delay of 0), so
+ *   ds = [S, Sd Cf, Su] dw + Sd Dd ds, solved for Q = ds/dw by substitution,
+ *   inner delays first (the nesting has no cycles, but a let's delay is
+ *   numbered after a delay that reads it), and dv = V dw, V = Dd Q + [0, Cf, 0];
+ *   x' = [A, 0, B] dw + F V dw,  y = [C, 0, D] dw + G V dw,
+ *   T_i z_i' = the filter's own rows, plus Q_i dw in its last row.
+ * (Substitution rather than dgesv: OpenBLAS's LU of even a 9 x 9 system
+ * starts its threads, which tripled the stance optimiser's time.) */
+static nm_status pade_augment(nm_sim *sim, nm_linear *lin)
+{
+    int n = lin->n_model, nd = lin->nd, m_in = lin->m, p = lin->p, N = sim->pade_order;
+    double a[8], c[8], d;
+    nm__pade_filter(N, a, c, &d);
+    int *first = malloc((size_t)nd * sizeof *first); /* delay i's first filter state, -1: none */
+    double *dd = malloc((size_t)nd * sizeof *dd);
+    int nt = n;
+    for (int i = 0; first != NULL && i < nd; i++) {
+        first[i] = lin->T[i] > 0.0 ? nt : -1;
+        nt += lin->T[i] > 0.0 ? N : 0;
+    }
+    int cols = nt + m_in;
+    size_t qsize = (size_t)nd * (size_t)cols + 1;
+    double *Q = calloc(qsize, sizeof *Q), *V = calloc(qsize, sizeof *V);
+    int *order = malloc((size_t)nd * sizeof *order), placed = 0;
+    unsigned char *mark = calloc((size_t)nd, 1);
+    double *A = calloc((size_t)nt * (size_t)nt + 1, sizeof *A);
+    double *B = calloc((size_t)nt * (size_t)m_in + 1, sizeof *B);
+    double *C = calloc((size_t)p * (size_t)nt + 1, sizeof *C);
+    double *D = calloc((size_t)p * (size_t)m_in + 1, sizeof *D);
+    nm_status st = NM_OK;
+    if (!first || !dd || !Q || !V || !order || !mark || !A || !B || !C || !D)
+        st = nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    for (int i = 0; st == NM_OK && i < nd; i++)
+        dd[i] = first[i] >= 0 ? d : 1.0;
+    for (int i = 0; st == NM_OK && i < nd; i++) {
+        double *q = Q + (size_t)i * (size_t)cols;
+        const double *sd = lin->Sd + (size_t)i * (size_t)nd;
+        memcpy(q, lin->S + (size_t)i * (size_t)n, (size_t)n * sizeof *q);
+        for (int j = 0; j < nd; j++)
+            for (int k = 0; first[j] >= 0 && k < N; k++)
+                q[first[j] + k] = sd[j] * c[k];
+        memcpy(q + nt, lin->Su + (size_t)i * (size_t)m_in, (size_t)m_in * sizeof *q);
+    }
+    for (int i = 0; st == NM_OK && i < nd; i++)
+        if (mark[i] == 0 && place_after_inner(lin->Sd, nd, i, mark, order, &placed) != 0)
+            st = nm__fail(sim, NM_ERR_SOLVER, "model error: %s (%s) reads its own value "
+                          "through other delays", sim->model->delays[i].text,
+                          sim->model->delays[i].where);
+    for (int k = 0; st == NM_OK && k < nd; k++) { /* Q_i += sum_j Sd_ij Dd_j Q_j */
+        int i = order[k];
+        double *q = Q + (size_t)i * (size_t)cols;
+        for (int j = 0; j < nd; j++) {
+            double w = lin->Sd[(size_t)i * (size_t)nd + (size_t)j] * dd[j];
+            const double *qj = Q + (size_t)j * (size_t)cols;
+            for (int col = 0; w != 0.0 && col < cols; col++)
+                q[col] += w * qj[col];
+        }
+    }
+    for (int i = 0; st == NM_OK && i < nd; i++) {
+        double *v = V + (size_t)i * (size_t)cols;
+        const double *q = Q + (size_t)i * (size_t)cols;
+        for (int j = 0; j < cols; j++)
+            v[j] = dd[i] * q[j];
+        for (int k = 0; first[i] >= 0 && k < N; k++)
+            v[first[i] + k] += c[k];
+    }
+    for (int i = 0; st == NM_OK && i < n; i++) { /* the model's rows */
+        double *Ai = A + (size_t)i * (size_t)nt, *Bi = B + (size_t)i * (size_t)m_in;
+        const double *Fi = lin->F + (size_t)i * (size_t)nd;
+        memcpy(Ai, lin->A + (size_t)i * (size_t)n, (size_t)n * sizeof *Ai);
+        memcpy(Bi, lin->B + (size_t)i * (size_t)m_in, (size_t)m_in * sizeof *Bi);
+        add_through_delays(Fi, nd, V, cols, 0, nt, Ai);
+        add_through_delays(Fi, nd, V, cols, nt, m_in, Bi);
+    }
+    for (int i = 0; st == NM_OK && i < nd; i++) { /* the filters' rows */
+        if (first[i] < 0)
+            continue;
+        double rate = 1.0 / lin->T[i];
+        int last = first[i] + N - 1;
+        for (int k = 0; k < N - 1; k++)
+            A[(size_t)(first[i] + k) * (size_t)nt + (size_t)(first[i] + k + 1)] = rate;
+        const double *q = Q + (size_t)i * (size_t)cols;
+        double *Al = A + (size_t)last * (size_t)nt, *Bl = B + (size_t)last * (size_t)m_in;
+        for (int j = 0; j < nt; j++)
+            Al[j] = rate * q[j];
+        for (int k = 0; k < N; k++)
+            Al[first[i] + k] -= rate * a[k];
+        for (int j = 0; j < m_in; j++)
+            Bl[j] = rate * q[nt + j];
+    }
+    for (int k = 0; st == NM_OK && k < p; k++) { /* the outputs */
+        double *Ck = C + (size_t)k * (size_t)nt, *Dk = D + (size_t)k * (size_t)m_in;
+        const double *Gk = lin->G + (size_t)k * (size_t)nd;
+        memcpy(Ck, lin->C + (size_t)k * (size_t)n, (size_t)n * sizeof *Ck);
+        memcpy(Dk, lin->D + (size_t)k * (size_t)m_in, (size_t)m_in * sizeof *Dk);
+        add_through_delays(Gk, nd, V, cols, 0, nt, Ck);
+        add_through_delays(Gk, nd, V, cols, nt, m_in, Dk);
+    }
+    if (st == NM_OK) {
+        free(lin->A);
+        free(lin->B);
+        free(lin->C);
+        free(lin->D);
+        lin->A = A, lin->B = B, lin->C = C, lin->D = D;
+        A = B = C = D = NULL;
+        lin->n = nt;
+        lin->pade_order = N;
+    }
+    free(first);
+    free(dd);
+    free(Q);
+    free(V);
+    free(order);
+    free(mark);
+    free(A);
+    free(B);
+    free(C);
+    free(D);
+    return st;
 }
 
 nm_status nm_linearise(nm_sim *sim, const int *inputs, int m_in, const int *outputs, int p,
@@ -577,7 +758,7 @@ nm_status nm_linearise(nm_sim *sim, const int *inputs, int m_in, const int *outp
     nm_point pt;
     int have_pt = 0;
     if (st == NM_OK) {
-        st = point_init(&pt, sim, NM_DELAY_EXACT, 0, NULL);
+        st = point_init(&pt, sim, NULL);
         have_pt = 1;
     }
     if (st == NM_OK) {
@@ -588,15 +769,18 @@ nm_status nm_linearise(nm_sim *sim, const int *inputs, int m_in, const int *outp
         for (int k = 0; k < p; k++)
             lin->y[k] = pt.y[outputs[k]];
     }
-    /* The delay-resolved model: delays frozen at their equilibrium values.
-     * Padé mode replaces it by the augmented system, so it skips this. */
+    /* The delay-resolved model: delays frozen at their equilibrium values,
+     * each delayed value an input of its own. Exact delays keep it so;
+     * Padé mode assembles the augmented system from it (pade_augment). */
     int pade = nd > 0 && sim->delay_mode == NM_DELAY_PADE;
     double *frozen = NULL, *work = NULL, *s_p = NULL, *s_m = NULL;
-    if (st == NM_OK && !pade) {
+    unsigned char *which = NULL;
+    if (st == NM_OK) {
         size_t sz = (size_t)(nd > 0 ? nd : 1);
         frozen = calloc(sz, sizeof *frozen);
         s_p = calloc(sz, sizeof *s_p);
         s_m = calloc(sz, sizeof *s_m);
+        which = calloc(sz, 1);
         work = calloc(2 * (size_t)(n + 1) + 2 * (size_t)(p + 1) + 8, sizeof *work);
         lin->A = calloc((size_t)n * (size_t)n + 1, sizeof *lin->A);
         lin->B = calloc((size_t)n * (size_t)m_in + 1, sizeof *lin->B);
@@ -608,17 +792,17 @@ nm_status nm_linearise(nm_sim *sim, const int *inputs, int m_in, const int *outp
         lin->Su = calloc(sz * (size_t)(m_in + 1), sizeof *lin->Su);
         lin->Sd = calloc(sz * sz, sizeof *lin->Sd);
         lin->T = calloc(sz, sizeof *lin->T);
-        if (!frozen || !s_p || !s_m || !work || !lin->A || !lin->B || !lin->C || !lin->D || !lin->F
-            || !lin->G || !lin->S || !lin->Su || !lin->Sd || !lin->T)
+        if (!frozen || !s_p || !s_m || !which || !work || !lin->A || !lin->B || !lin->C || !lin->D
+            || !lin->F || !lin->G || !lin->S || !lin->Su || !lin->Sd || !lin->T)
             st = nm__fail(sim, NM_ERR_MEMORY, "out of memory");
     }
-    if (st == NM_OK && !pade) {
+    if (st == NM_OK) {
         if (nd > 0) {
-            eval_sources(&pt, lin->x, frozen);
+            eval_sources(&pt, lin->x, NULL, frozen);
             memcpy(lin->T, nm__delays_times(pt.L), (size_t)nd * sizeof *lin->T);
             nm__delays_steady(pt.L, frozen);
         }
-        fd_target t = {&pt, lin->x, outputs, p, 0};
+        fd_target t = {&pt, lin->x, outputs, p};
         lin->n = n;
         for (int j = 0; j < n; j++)
             fd_column(&t, &lin->x[j], step_for(lin->x[j], state_scale(m, j)), n, lin->A, n,
@@ -628,7 +812,7 @@ nm_status nm_linearise(nm_sim *sim, const int *inputs, int m_in, const int *outp
             fd_column(&t, v, step_for(*v, 1e-3), n, lin->B, m_in, lin->D, m_in, j, work);
         }
         for (int j = 0; j < nd; j++) { /* F, G: the delayed values as inputs */
-            double h = step_for(frozen[j], 1e-3);
+            double h = step_for(frozen[j], delay_scale(m, j));
             double *fp = work, *fm = work + n, *yp = work + 2 * n, *ym = yp + p;
             nm__delays_perturb(pt.L, j, h);
             eval_f_y(&t, fp, yp);
@@ -642,34 +826,40 @@ nm_status nm_linearise(nm_sim *sim, const int *inputs, int m_in, const int *outp
         }
         /* S, Su, Sd: how each delayed quantity depends on x, u and inner delays */
         for (int j = 0; j < n && nd > 0; j++) {
+            if (!sources_reading(m, 0, j, which))
+                continue;
             double keep = lin->x[j], h = step_for(keep, state_scale(m, j));
             lin->x[j] = keep + h;
-            eval_sources(&pt, lin->x, s_p);
+            eval_sources(&pt, lin->x, which, s_p);
             lin->x[j] = keep - h;
-            eval_sources(&pt, lin->x, s_m);
+            eval_sources(&pt, lin->x, which, s_m);
             lin->x[j] = keep;
             for (int i = 0; i < nd; i++)
-                lin->S[(size_t)i * (size_t)n + (size_t)j] = (s_p[i] - s_m[i]) / (2 * h);
+                if (which[i])
+                    lin->S[(size_t)i * (size_t)n + (size_t)j] = (s_p[i] - s_m[i]) / (2 * h);
         }
         for (int j = 0; j < m_in && nd > 0; j++) {
             double *v = &pt.u[inputs[j]], keep = *v, h = step_for(keep, 1e-3);
             *v = keep + h;
-            eval_sources(&pt, lin->x, s_p);
+            eval_sources(&pt, lin->x, NULL, s_p);
             *v = keep - h;
-            eval_sources(&pt, lin->x, s_m);
+            eval_sources(&pt, lin->x, NULL, s_m);
             *v = keep;
             for (int i = 0; i < nd; i++)
                 lin->Su[(size_t)i * (size_t)m_in + (size_t)j] = (s_p[i] - s_m[i]) / (2 * h);
         }
         for (int j = 0; j < nd; j++) {
-            double h = step_for(frozen[j], 1e-3);
+            if (!sources_reading(m, 1, j, which))
+                continue;
+            double h = step_for(frozen[j], delay_scale(m, j));
             nm__delays_perturb(pt.L, j, h);
-            eval_sources(&pt, lin->x, s_p);
+            eval_sources(&pt, lin->x, which, s_p);
             nm__delays_perturb(pt.L, j, -h);
-            eval_sources(&pt, lin->x, s_m);
+            eval_sources(&pt, lin->x, which, s_m);
             nm__delays_perturb(pt.L, j, 0.0);
             for (int i = 0; i < nd; i++)
-                lin->Sd[(size_t)i * (size_t)nd + (size_t)j] = (s_p[i] - s_m[i]) / (2 * h);
+                if (which[i])
+                    lin->Sd[(size_t)i * (size_t)nd + (size_t)j] = (s_p[i] - s_m[i]) / (2 * h);
         }
     }
     if (have_pt)
@@ -677,87 +867,16 @@ nm_status nm_linearise(nm_sim *sim, const int *inputs, int m_in, const int *outp
     free(frozen);
     free(s_p);
     free(s_m);
+    free(which);
     free(work);
     if (st == NM_OK && pade)
-        st = nm__linearise_pade(sim, lin);
+        st = pade_augment(sim, lin);
     if (st != NM_OK) {
         nm_linear_free(lin);
         return st;
     }
     *out = lin;
     return NM_OK;
-}
-
-/* Padé mode: replace A, B, C, D by those of the augmented system (model and
- * filter states), differentiated at the equilibrium with the filters at rest. */
-nm_status nm__linearise_pade(nm_sim *sim, nm_linear *lin)
-{
-    const nm_model *m = sim->model;
-    nm_point pt;
-    nm_status st = point_init(&pt, sim, NM_DELAY_PADE, sim->pade_order, NULL);
-    int n = m->n_state + pt.n_aug, p = lin->p, m_in = lin->m;
-    double *x = NULL, *work = NULL, *A = NULL, *B = NULL, *C = NULL, *D = NULL;
-    if (st == NM_OK) {
-        memcpy(pt.u, lin->u, (size_t)m->n_input * sizeof *pt.u);
-        x = calloc((size_t)n + 1, sizeof *x);
-        work = calloc(2 * (size_t)n + 2 * (size_t)p + 8, sizeof *work);
-        A = calloc((size_t)n * (size_t)n + 1, sizeof *A);
-        B = calloc((size_t)n * (size_t)m_in + 1, sizeof *B);
-        C = calloc((size_t)p * (size_t)n + 1, sizeof *C);
-        D = calloc((size_t)p * (size_t)m_in + 1, sizeof *D);
-        if (!x || !work || !A || !B || !C || !D)
-            st = nm__fail(sim, NM_ERR_MEMORY, "out of memory");
-    }
-    if (st == NM_OK) {
-        memcpy(x, lin->x, (size_t)m->n_state * sizeof *x);
-        nm__delays_rest(pt.L, &pt.ev, x, x + m->n_state);
-        fd_target t = {&pt, x, lin->outputs, p, 1};
-        for (int j = 0; j < n; j++) {
-            double scale = j < m->n_state ? state_scale(m, j)
-                                          : nm__delays_state_scale(pt.L, j - m->n_state);
-            fd_column(&t, &x[j], step_for(x[j], scale), n, A, n, C, n, j, work);
-        }
-        for (int j = 0; j < m_in; j++) {
-            double *v = &pt.u[lin->inputs[j]];
-            fd_column(&t, v, step_for(*v, 1e-3), n, B, m_in, D, m_in, j, work);
-        }
-        /* A zero delay's filter states do nothing (z' = 0): leave them out, or
-         * they would show as zero eigenvalues. Compress in place. */
-        const double *T = nm__delays_times(pt.L);
-        int N = sim->pade_order, keep = 0;
-        int *idx = malloc(((size_t)n + 1) * sizeof *idx);
-        if (idx == NULL)
-            st = nm__fail(sim, NM_ERR_MEMORY, "out of memory");
-        for (int j = 0; idx && j < n; j++)
-            if (j < m->n_state || T[(j - m->n_state) / N] > 0.0)
-                idx[keep++] = j;
-        for (int i = 0; idx && i < keep; i++) {
-            for (int j = 0; j < keep; j++)
-                A[(size_t)i * (size_t)keep + (size_t)j] = A[(size_t)idx[i] * (size_t)n + (size_t)idx[j]];
-            for (int j = 0; j < m_in; j++)
-                B[(size_t)i * (size_t)m_in + (size_t)j] = B[(size_t)idx[i] * (size_t)m_in + (size_t)j];
-        }
-        for (int k = 0; idx && k < p; k++)
-            for (int j = 0; j < keep; j++)
-                C[(size_t)k * (size_t)keep + (size_t)j] = C[(size_t)k * (size_t)n + (size_t)idx[j]];
-        free(idx);
-        free(lin->A);
-        free(lin->B);
-        free(lin->C);
-        free(lin->D);
-        lin->A = A, lin->B = B, lin->C = C, lin->D = D;
-        A = B = C = D = NULL;
-        lin->n = keep;
-        lin->pade_order = sim->pade_order;
-    }
-    point_free(&pt);
-    free(x);
-    free(work);
-    free(A);
-    free(B);
-    free(C);
-    free(D);
-    return st;
 }
 
 /* ------------------------------------------------------------ eigenvalues */
@@ -924,7 +1043,7 @@ static nm_status rest_with_fixed(nm_sim *sim, const double *hold, const unsigned
                                  double *x, double *residual)
 {
     nm_point pt;
-    nm_status st = point_init(&pt, sim, NM_DELAY_EXACT, 0, hold);
+    nm_status st = point_init(&pt, sim, hold);
     nm_rest info = {0};
     if (st == NM_OK) {
         pt.fixed = fixed;
@@ -947,7 +1066,7 @@ static nm_status rest_signals(nm_sim *sim, const double *hold, const double *x, 
 {
     const nm_model *m = sim->model;
     nm_point pt;
-    nm_status st = point_init(&pt, sim, NM_DELAY_EXACT, 0, hold);
+    nm_status st = point_init(&pt, sim, hold);
     if (st == NM_OK) {
         point_hold_inputs(&pt, x);
         nm__delays_bind(pt.L, x);
@@ -1089,7 +1208,7 @@ nm_status nm_clamped_rest(nm_sim *sim, const int pos[3], const int load[3], cons
     const nm_model *m = sim->model;
     const sunindextype n = m->n_state;
     nm_point pt;
-    nm_status st = point_init(&pt, sim, NM_DELAY_EXACT, 0, NULL);
+    nm_status st = point_init(&pt, sim, NULL);
     double kept[3];
     for (int k = 0; k < 3; k++)
         kept[k] = sim->p[load[k]];

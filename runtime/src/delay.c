@@ -168,24 +168,6 @@ static int build_shifts(nm_delay_line *L, double t_end)
     return 0;
 }
 
-/* Padé (N, N) of e^(-sigma): c_k = (2N-k)! N! / ((2N)! k! (N-k)!). */
-static void pade_coefficients(nm_delay_line *L, int N)
-{
-    double ck[9];
-    ck[0] = 1.0;
-    for (int k = 1; k <= N; k++)
-        ck[k] = ck[k - 1] * (double)(N - k + 1) / ((double)k * (double)(2 * N - k + 1));
-    double lead = ck[N];
-    L->d = (N % 2 == 0) ? 1.0 : -1.0; /* b_N / a_N = (-1)^N */
-    for (int k = 0; k < N; k++) {
-        double a = ck[k] / lead;
-        double b = ((k % 2 == 0) ? 1.0 : -1.0) * ck[k] / lead;
-        L->a[k] = a;
-        L->c[k] = b - a * L->d;
-    }
-    L->order = N;
-}
-
 /* How far back delay i reads: its T plus the longest chain of delays nested
  * in its quantity (the compiler rejects cycles; depth is a guard). */
 static double reach(const nm_model *m, const double *T, int i, int depth)
@@ -260,7 +242,8 @@ nm_status nm__delays_create(nm_sim *sim, nm_delay_mode mode, int order, double t
             L->t_max = r;
     }
     if (mode == NM_DELAY_PADE) {
-        pade_coefficients(L, order);
+        nm__pade_filter(order, L->a, L->c, &L->d);
+        L->order = order;
         return NM_OK;
     }
     if (build_shifts(L, t_end) < 0)
@@ -633,6 +616,24 @@ double nm_delayed(const nm_eval *ev, int i, double t, const double *x)
 
 /* ---------------------------------------------------------------- Padé */
 
+/* The filter realises the Padé (N, N) of e^(-sigma), P(-sigma) / P(sigma)
+ * with P's coefficients p_k = (2N-k)! N! / ((2N)! k! (N-k)!). */
+void nm__pade_filter(int N, double *a, double *c, double *d)
+{
+    double pk[9];
+    pk[0] = 1.0;
+    for (int k = 1; k <= N; k++)
+        pk[k] = pk[k - 1] * (double)(N - k + 1) / ((double)k * (double)(2 * N - k + 1));
+    double lead = pk[N];
+    *d = (N % 2 == 0) ? 1.0 : -1.0; /* b_N / a_N = (-1)^N */
+    for (int k = 0; k < N; k++) {
+        double ak = pk[k] / lead;
+        double bk = ((k % 2 == 0) ? 1.0 : -1.0) * pk[k] / lead;
+        a[k] = ak;
+        c[k] = bk - ak * *d;
+    }
+}
+
 void nm__delays_bind(nm_delay_line *L, const double *y)
 {
     if (L == NULL)
@@ -748,24 +749,6 @@ void nm__delays_perturb(nm_delay_line *L, int i, double h)
 const double *nm__delays_times(const nm_delay_line *L)
 {
     return L != NULL ? L->T : NULL;
-}
-
-int nm__delays_pade_order(const nm_delay_line *L)
-{
-    return L != NULL ? L->order : 0;
-}
-
-void nm__delays_rest(nm_delay_line *L, const nm_eval *ev, const double *x, double *z)
-{
-    if (L == NULL || L->mode != NM_DELAY_PADE)
-        return;
-    L->z = z;
-    for (int i = 0; i < L->nd; i++) {
-        L->stamp++;
-        double *zi = z + (size_t)i * (size_t)L->order;
-        memset(zi, 0, (size_t)L->order * sizeof *zi);
-        zi[0] = L->model->delay_source(ev, i, 0.0, x) / L->a[0];
-    }
 }
 
 /* A filter state's scale: its delayed quantity's, over the state's weight in

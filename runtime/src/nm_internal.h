@@ -366,11 +366,13 @@ void nm__delays_without_history(nm_delay_line *L);
  * perturbation set by nm__delays_perturb. */
 void nm__delays_steady(nm_delay_line *L, const double *frozen);
 void nm__delays_perturb(nm_delay_line *L, int i, double h);
-/* The delay times of this run, and the Padé order (0 in exact mode). */
+/* The delay times of this run. */
 const double *nm__delays_times(const nm_delay_line *L);
-int nm__delays_pade_order(const nm_delay_line *L);
-/* Padé mode: z (nd * order states) at rest for the model state x. */
-void nm__delays_rest(nm_delay_line *L, const nm_eval *ev, const double *x, double *z);
+/* The order-N Padé filter that stands for a delay T > 0 in Padé mode
+ * (nm__delays_pade_rhs), input u, states z[0..N-1]: T z[k]' = z[k+1]
+ * (k < N-1), T z[N-1]' = u - sum a[k] z[k], output c . z + d u (a, c: N
+ * values each). A delay of 0 has no filter: its value is u. */
+void nm__pade_filter(int N, double *a, double *c, double *d);
 /* Typical magnitude of Padé state k (that of its delay's quantity). */
 double nm__delays_state_scale(const nm_delay_line *L, int k);
 /* Steps held now (the ring buffer's fill). */
@@ -438,8 +440,6 @@ lapack_int nm__dgesv(const nm_lapack *L, lapack_int n, lapack_int nrhs, double *
 lapack_int nm__zgesv(const nm_lapack *L, lapack_int n, lapack_int nrhs, lapack_complex_double *a,
                      lapack_int *ipiv, lapack_complex_double *b);
 
-/* analysis.c: replace lin's matrices by the Padé-augmented system's. */
-nm_status nm__linearise_pade(nm_sim *sim, nm_linear *lin);
 /* analysis.c: one line on f when the rest needed the settling run or lies
  * far from the initial state (nm_rest), naming the state that moved most;
  * nothing otherwise. what: "the analysis is" or "the run starts". */

@@ -5,9 +5,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.optimize import fsolve
+from scipy.optimize import fsolve, linear_sum_assignment
 
-from conftest import BUILD, run_sim
+from conftest import BUILD, REPO, run_sim
+from nmc.pipeline import compile_to_c
+from nmc.simulator import Simulator
+from nmc.sources import read_text
 
 HERE = Path(__file__).parent
 MODELS = BUILD / "models"
@@ -97,6 +100,80 @@ def test_pade_mre_converges_to_the_exact_delayed_root(exe):
     assert errors[0] > errors[1] > errors[2]      # and falling with the order until
     assert max(errors[2:]) < 1e-8                 # the root is resolved to 1e-8 at N = 3
     assert run_sim(exe["pendulum_linear"], "eig").code == 2  # exact delays: needs Padé
+
+
+def augmented_jacobian(path, order, x, experiment=None, sets=()):
+    """A of the Padé-augmented system (the model's states, then each delay's
+    filter states) at the rest x, by central differences of the right-hand
+    side Simulator.system() gives, which is how the runtime found it before
+    it assembled A from the delay-resolved pieces: the filters put at rest
+    by Newton on their own rows (x held); steps 1e-7 max(|y_j|, scale_j),
+    the compiler's scales of the states and delayed quantities, extrapolated
+    from h and h/2 (the muscles' force-velocity curves change curvature at
+    rest, where a central difference is first-order accurate only); the
+    filter states of a zero delay (a zero column: its value is its quantity)
+    left out, as the runtime leaves them."""
+    ir, _ = compile_to_c(read_text(path), str(path))
+    sim = Simulator(path, experiment)
+    for name, value in sets:
+        sim.set(name, value)
+    sim.delays(f"pade:{order}")
+    y0, f = sim.system()
+    n = len(ir.states)
+    scale = np.array([q.scale for q in ir.states] + [d.scale for d in ir.delays for _ in range(order)])
+    y = np.concatenate([x, np.zeros(y0.size - n)])
+
+    def columns(rows, cols, step):
+        J = np.empty((len(rows), len(cols)))
+        for c, j in enumerate(cols):
+            e = np.zeros_like(y)
+            e[j] = step * max(abs(y[j]), scale[j])
+            J[:, c] = (f(0, y + e)[rows] - f(0, y - e)[rows]) / (2 * e[j])
+        return J
+    z = np.arange(n, y.size)
+    for _ in range(6):
+        J = columns(z, z, 1.5e-8)
+        act = np.flatnonzero(np.any(J != 0, axis=0))
+        y[z[act]] -= np.linalg.solve(J[np.ix_(act, act)], f(0, y)[z[act]])
+    assert np.max(np.abs(f(0, y)[n:])) < 1e-8       # the filters at rest
+    every = np.arange(y.size)
+    A = 2 * columns(every, every, 0.5e-7) - columns(every, every, 1e-7)
+    keep = [j for j in every if j < n or np.any(A[:, j] != 0)]
+    return A[np.ix_(keep, keep)]
+
+
+@pytest.mark.parametrize("model, path, experiment, sets", [
+    ("stance", "stance/stance.nm", None,
+     (("Kl_ta", 32), ("Kl_gas", 6.3), ("Kl_bfs", 17), ("Kl_ilio", 32), ("Kv_ta", 1.0),
+      ("Kv_bfs", 4.9), ("Kv_glu", 1.1))),
+    ("stance", "stance/stance.nm", None, (("Kl_ta", 32), ("Kv_bfs", 4.9), ("T", 0.0))),
+    ("he2001_single", "he2001/single_muscle.nm", "ramp_hold", ()),
+], ids=["stance", "stance_T0", "he2001_single"])
+def test_pade_linearisation_equals_differences_of_the_augmented_system(model, path, experiment,
+                                                                       sets):
+    """The Padé-mode A, assembled from the delay-resolved pieces and the
+    filters' matrices, against differences of the whole augmented system:
+    the stance model with spindle gains (nine delays, 69 states; and with T
+    = 0, its filters left out) and He's muscle (five delays, two of them of
+    the other three: nested). Its eigenvalues within 1e-6 of the largest
+    (measured: 2e-9 stance, 9e-8 He, whose entries span 1e-3 to 1e16), the
+    MRE within 1e-6 1/s (measured: 2e-8)."""
+    order = 5
+    args = ["--delays", f"pade:{order}"] + (["--experiment", experiment] if experiment else [])
+    args += [a for name, value in sets for a in ("--set", f"{name}={value}")]
+    r = run_sim(MODELS / model, "linearise", "--format", "json", *args)
+    assert r.code == 0, r.stderr
+    import json
+    lin = json.loads(r.stdout)
+    A = np.array(lin["A"])
+    want = augmented_jacobian(REPO / "models" / path, order, np.array(lin["x"][0]), experiment,
+                              sets)
+    assert A.shape == want.shape
+    got, ref = np.linalg.eigvals(A), np.linalg.eigvals(want)
+    miss = np.abs(ref[:, None] - got[None, :])
+    rows, cols = linear_sum_assignment(miss)                   # each eigenvalue to its match
+    assert np.max(miss[rows, cols]) < 1e-6 * np.max(np.abs(ref))
+    assert abs(got.real.max() - ref.real.max()) < 1e-6
 
 
 def bode(r):

@@ -50,17 +50,22 @@ def test_an_array_equals_its_instances_written_out(exes):
 
 def test_linear_analysis_of_an_array_equals_its_instances(exes):
     """Eigenvalues with Padé delays (a Padé filter per element's delay):
-    the same spectrum, the states in another order."""
+    the same spectrum, the states in another order. Each eigenvalue is
+    paired with its nearest match, not by sorting: the identical elements
+    give repeated conjugate pairs whose real parts differ in the last digit,
+    so a sort by real part can pair a value with its partner's conjugate."""
+    from scipy.optimize import linear_sum_assignment
     eig = []
     for e in exes:
         r = run_sim(e, "eig", "--delays", "pade:3")
         assert r.code == 0, r.stderr
         rows = [line.split(",") for line in r.stdout.splitlines()
                 if line and not line.startswith("#")][1:]
-        eig.append(sorted((complex(float(re), float(im)) for re, im, *_ in rows),
-                          key=lambda z: (z.real, z.imag)))
+        eig.append(np.array([complex(float(re), float(im)) for re, im, *_ in rows]))
     assert len(eig[0]) == len(eig[1]) > 100
-    for a, b in zip(*eig):
+    miss = np.abs(eig[0][:, None] - eig[1][None, :])
+    i, j = linear_sum_assignment(miss)
+    for a, b in zip(eig[0][i], eig[1][j]):
         assert abs(a - b) <= 1e-6 * max(1.0, abs(b)), (a, b)
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
-from scipy.optimize import curve_fit
+from scipy.optimize import curve_fit, linear_sum_assignment
 from scipy.special import lambertw
 
 from conftest import REPO, run_sim
@@ -232,6 +232,39 @@ def test_pade_mode_converges_to_the_exact_root(models):
     assert errors["exact"] < 1e-5          # the fit itself is good to this
     assert errors["pade:5"] < 1e-3
     assert errors["pade:2"] > errors["pade:3"] > errors["pade:5"]
+
+
+def pade_denominator(N, T):
+    """Q_N(T s) of the (N, N) Padé approximant e^(-sT) ~ Q_N(-sT) / Q_N(sT),
+    Q_N(x) = sum_k (2N-k)! N! / ((2N)! k! (N-k)!) x^k, as a polynomial in s."""
+    f = math.factorial
+    return np.polynomial.Polynomial([f(2 * N - k) * f(N) / (f(2 * N) * f(k) * f(N - k)) * T ** k
+                                     for k in range(N + 1)])
+
+
+@pytest.mark.parametrize("T1", [0.4, 0.0])
+@pytest.mark.parametrize("order", [1, 3, 5, 8])
+def test_pade_eigenvalues_of_nested_delays_are_the_approximants_roots(models, order, T1):
+    """delayed_input linearised with its delays as Padé filters: y' = -k
+    delay(delay(y, T1), T2) has the roots of s Q(T1 s) Q(T2 s) + k Q(-T1 s)
+    Q(-T2 s) (with T1 = 0 the inner delay is y itself and has no filter);
+    each delay(u, T) (x's and u_late's) adds the roots of Q(T s), and the
+    integrator x a zero. The inner delay is a let's, numbered after the one
+    that reads it. Within 1e-9 of the largest root (measured: 3e-12)."""
+    k, T, T2 = 1.0, 0.1, 0.6
+    s = np.polynomial.Polynomial([0, 1])
+    loop = s * pade_denominator(order, T1) * pade_denominator(order, T2) + \
+        k * pade_denominator(order, -T1) * pade_denominator(order, -T2)
+    want = np.concatenate([[0], loop.roots(), pade_denominator(order, T).roots(),
+                           pade_denominator(order, T).roots()])
+    r = run_sim(models["delayed_input"], "eig", "--delays", f"pade:{order}", "--set", f"T1={T1}")
+    assert r.code == 0, r.stderr
+    rows = [line.split(",") for line in r.stdout.splitlines() if not line.startswith("#")][1:]
+    got = np.array([complex(float(a[0]), float(a[1])) for a in rows])
+    assert got.size == want.size
+    miss = np.abs(want[:, None] - got[None, :])
+    i, j = linear_sum_assignment(miss)                          # each root to its match
+    assert np.max(miss[i, j]) < 1e-9 * np.max(np.abs(want))
 
 
 @pytest.mark.parametrize("t_jump", [0.03, 0.05, 0.1, 0.125, 0.2])

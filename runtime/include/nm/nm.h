@@ -608,7 +608,8 @@ typedef struct nm_linear {
     int n, n_model, m, p, nd;   /* states (model + Padé), model states, inputs, outputs, delays */
     int pade_order;             /* 0: exact delays */
     double *A, *B, *C, *D;      /* n x n, n x m, p x n, p x m */
-    double *F, *G, *S, *Su, *Sd, *T; /* exact delays: n x nd, p x nd, nd x n_model, nd x m, nd x nd, nd */
+    double *F, *G, *S, *Su, *Sd, *T; /* the delays apart (Padé mode too): n_model x nd, p x nd,
+                                        nd x n_model, nd x m, nd x nd, nd */
     double *x;                  /* the equilibrium (n_model) */
     double *u;                  /* the held inputs (all n_input of the model) */
     double *y;                  /* the outputs there (p) */
