@@ -567,23 +567,6 @@ static void add_through_delays(const double *g, int nd, const double *V, int col
             out[j] += g[k] * V[(size_t)k * (size_t)cols + (size_t)(off + j)];
 }
 
-/* Delay i after the delays its quantity reads (Sd[i][j] != 0, nd x nd), in
- * order[(*k)++]; mark: 0 not seen, 1 being placed, 2 placed. -1 on a cycle. */
-static int place_after_inner(const double *Sd, int nd, int i, unsigned char *mark, int *order,
-                             int *k)
-{
-    mark[i] = 1;
-    for (int j = 0; j < nd; j++) {
-        if (Sd[(size_t)i * (size_t)nd + (size_t)j] == 0.0 || mark[j] == 2)
-            continue;
-        if (mark[j] == 1 || place_after_inner(Sd, nd, j, mark, order, k) != 0)
-            return -1;
-    }
-    mark[i] = 2;
-    order[(*k)++] = i;
-    return 0;
-}
-
 /* Padé mode: replace A, B, C, D by those of the augmented system, the
  * model's states and then the N filter states of each delay of T > 0 (a
  * delay of 0 has none: its value is its quantity, as in nm_delayed),
@@ -595,13 +578,13 @@ static int place_after_inner(const double *Sd, int nd, int i, unsigned char *mar
  *   ds = S dx + Su du + Sd dv,  dv = Cf dz + Dd ds
  * (Cf: the filters' output rows c; Dd_i = d, or 1 for a delay of 0), so
  *   ds = [S, Sd Cf, Su] dw + Sd Dd ds, solved for Q = ds/dw by substitution,
- *   inner delays first (the nesting has no cycles, but a let's delay is
+ *   inner delays first (order: the delay line's nesting order; a let's delay is
  *   numbered after a delay that reads it), and dv = V dw, V = Dd Q + [0, Cf, 0];
  *   x' = [A, 0, B] dw + F V dw,  y = [C, 0, D] dw + G V dw,
  *   T_i z_i' = the filter's own rows, plus Q_i dw in its last row.
  * (Substitution rather than dgesv: OpenBLAS's LU of even a 9 x 9 system
  * starts its threads, which tripled the stance optimiser's time.) */
-static nm_status pade_augment(nm_sim *sim, nm_linear *lin)
+static nm_status pade_augment(nm_sim *sim, nm_linear *lin, const int *order)
 {
     int n = lin->n_model, nd = lin->nd, m_in = lin->m, p = lin->p, N = sim->pade_order;
     double a[8], c[8], d;
@@ -616,14 +599,12 @@ static nm_status pade_augment(nm_sim *sim, nm_linear *lin)
     int cols = nt + m_in;
     size_t qsize = (size_t)nd * (size_t)cols + 1;
     double *Q = calloc(qsize, sizeof *Q), *V = calloc(qsize, sizeof *V);
-    int *order = malloc((size_t)nd * sizeof *order), placed = 0;
-    unsigned char *mark = calloc((size_t)nd, 1);
     double *A = calloc((size_t)nt * (size_t)nt + 1, sizeof *A);
     double *B = calloc((size_t)nt * (size_t)m_in + 1, sizeof *B);
     double *C = calloc((size_t)p * (size_t)nt + 1, sizeof *C);
     double *D = calloc((size_t)p * (size_t)m_in + 1, sizeof *D);
     nm_status st = NM_OK;
-    if (!first || !dd || !Q || !V || !order || !mark || !A || !B || !C || !D)
+    if (!first || !dd || !Q || !V || !A || !B || !C || !D)
         st = nm__fail(sim, NM_ERR_MEMORY, "out of memory");
     for (int i = 0; st == NM_OK && i < nd; i++)
         dd[i] = first[i] >= 0 ? d : 1.0;
@@ -636,11 +617,6 @@ static nm_status pade_augment(nm_sim *sim, nm_linear *lin)
                 q[first[j] + k] = sd[j] * c[k];
         memcpy(q + nt, lin->Su + (size_t)i * (size_t)m_in, (size_t)m_in * sizeof *q);
     }
-    for (int i = 0; st == NM_OK && i < nd; i++)
-        if (mark[i] == 0 && place_after_inner(lin->Sd, nd, i, mark, order, &placed) != 0)
-            st = nm__fail(sim, NM_ERR_SOLVER, "model error: %s (%s) reads its own value "
-                          "through other delays", sim->model->delays[i].text,
-                          sim->model->delays[i].where);
     for (int k = 0; st == NM_OK && k < nd; k++) { /* Q_i += sum_j Sd_ij Dd_j Q_j */
         int i = order[k];
         double *q = Q + (size_t)i * (size_t)cols;
@@ -705,8 +681,6 @@ static nm_status pade_augment(nm_sim *sim, nm_linear *lin)
     free(dd);
     free(Q);
     free(V);
-    free(order);
-    free(mark);
     free(A);
     free(B);
     free(C);
@@ -862,6 +836,8 @@ nm_status nm_linearise(nm_sim *sim, const int *inputs, int m_in, const int *outp
                     lin->Sd[(size_t)i * (size_t)nd + (size_t)j] = (s_p[i] - s_m[i]) / (2 * h);
         }
     }
+    if (st == NM_OK && pade)
+        st = pade_augment(sim, lin, nm__delays_inner_first(pt.L));
     if (have_pt)
         point_free(&pt);
     free(frozen);
@@ -869,8 +845,6 @@ nm_status nm_linearise(nm_sim *sim, const int *inputs, int m_in, const int *outp
     free(s_m);
     free(which);
     free(work);
-    if (st == NM_OK && pade)
-        st = pade_augment(sim, lin);
     if (st != NM_OK) {
         nm_linear_free(lin);
         return st;

@@ -79,8 +79,8 @@ struct nm_delay_line {
     int n_shift;
     double *shift;
     unsigned char *shift_kink;
-    /* Padé mode. */
     int *inner_first;           /* nd: the delays, each after those nested in it */
+    /* Padé mode. */
     int order;
     double a[8], c[8], d;       /* monic denominator, output row, feedthrough */
     const double *z;            /* current filter states (nd * order) */
@@ -202,14 +202,13 @@ static int nest(const nm_model *m, int i, unsigned char *seen, int *order, int *
     return 0;
 }
 
-/* Padé mode: the filters' coefficients and their nesting order (a filter
- * whose quantity reads another delay starts at rest after that one). */
-static nm_status pade_create(nm_sim *sim, nm_delay_line *L, int order)
+/* The delays in nesting order (each after those its quantity reads): the
+ * Padé filters start at rest in it, and the Jacobians compose in it. */
+static nm_status nesting_order(nm_sim *sim, nm_delay_line *L)
 {
-    nm__pade_filter(order, L->a, L->c, &L->d);
-    L->order = order;
-    L->inner_first = malloc((size_t)L->nd * sizeof *L->inner_first);
-    unsigned char *seen = calloc((size_t)L->nd, 1);
+    size_t nd = (size_t)(L->nd > 0 ? L->nd : 1);
+    L->inner_first = malloc(nd * sizeof *L->inner_first);
+    unsigned char *seen = calloc(nd, 1);
     int k = 0, bad = L->inner_first == NULL || seen == NULL;
     for (int i = 0; i < L->nd && !bad; i++)
         bad = nest(L->model, i, seen, L->inner_first, &k, 0) < 0;
@@ -278,8 +277,14 @@ nm_status nm__delays_create(nm_sim *sim, nm_delay_mode mode, int order, double t
         if (r > L->t_max)
             L->t_max = r;
     }
-    if (mode == NM_DELAY_PADE)
-        return pade_create(sim, L, order);
+    nm_status st = nesting_order(sim, L);
+    if (st != NM_OK)
+        return st;
+    if (mode == NM_DELAY_PADE) {
+        nm__pade_filter(order, L->a, L->c, &L->d);
+        L->order = order;
+        return NM_OK;
+    }
     if (build_shifts(L, t_end) < 0)
         return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
     L->cap = 64;
@@ -787,16 +792,19 @@ const double *nm__delays_times(const nm_delay_line *L)
     return L != NULL ? L->T : NULL;
 }
 
-int nm__delays_pade_filter(const nm_delay_line *L, const double **a, const double **c, double *d,
-                           const int **inner_first)
+int nm__delays_pade_filter(const nm_delay_line *L, const double **a, const double **c, double *d)
 {
     if (L == NULL || L->mode != NM_DELAY_PADE)
         return 0;
     *a = L->a;
     *c = L->c;
     *d = L->d;
-    *inner_first = L->inner_first;
     return L->order;
+}
+
+const int *nm__delays_inner_first(const nm_delay_line *L)
+{
+    return L != NULL ? L->inner_first : NULL;
 }
 
 /* A filter state's scale: its delayed quantity's, over the state's weight in

@@ -382,10 +382,10 @@ const double *nm__delays_times(const nm_delay_line *L);
  * values each). A delay of 0 has no filter: its value is u. */
 void nm__pade_filter(int N, double *a, double *c, double *d);
 /* The Padé filters' order, with their monic denominator a, output row c and
- * feedthrough d (delay.c's realisation), and the delays in nesting order
- * (each after those its quantity reads); 0 outside Padé mode. */
-int nm__delays_pade_filter(const nm_delay_line *L, const double **a, const double **c, double *d,
-                           const int **inner_first);
+ * feedthrough d (nm__pade_filter's); 0 outside Padé mode. */
+int nm__delays_pade_filter(const nm_delay_line *L, const double **a, const double **c, double *d);
+/* The delays in nesting order: each after those its quantity reads. */
+const int *nm__delays_inner_first(const nm_delay_line *L);
 
 /* The Jacobian of a run with Padé delays from the model's jacobian_dv
  * composed with the filters (pade_jacobian.c), dense. */

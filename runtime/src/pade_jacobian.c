@@ -50,7 +50,8 @@ nm_status nm__pade_jacobian_open(nm_sim *sim, const nm_delay_line *L, nm_pade_ja
         return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
     P->n = n;
     P->nd = nd;
-    P->order = nm__delays_pade_filter(L, &P->a, &P->c, &P->d, &P->inner_first);
+    P->order = nm__delays_pade_filter(L, &P->a, &P->c, &P->d);
+    P->inner_first = nm__delays_inner_first(L);
     P->T = nm__delays_times(L);
     P->width = n + nd * P->order;
     size_t rows = (size_t)(nd > 0 ? nd : 1) * (size_t)P->width;
