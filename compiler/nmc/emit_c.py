@@ -16,6 +16,7 @@ import jinja2
 
 from . import __version__, ast
 from .builtins import BUILTINS, STATIC_ARGS
+from .evaluate import evaluate
 from .ast import TableRef, walk
 from .ir import IRModel, Quantity
 from .jacobian import jacobian
@@ -28,6 +29,12 @@ _KIND = {"state": "NM_SIGNAL_STATE", "input": "NM_SIGNAL_INPUT", "let": "NM_SIGN
 # The only macros of math.h, stdio.h and nm.h shaped like a mangled name
 # (P_x, S_x, U_x, V_x): stdio.h's, outside strict C99 (-std=gnu99).
 _HEADER_MACROS = frozenset({"P_tmpdir"})
+# x^k for a whole number k written in the model (3, -2, 2 * 2, a const)
+# with |k| <= MAX_POWI is nm_powi(x, k) (nm.h), at most four products and,
+# for k < 0, a division, where libm's pow costs tens of ns and, setting
+# errno, is computed again wherever it is written; within |k| ulp of x^k.
+# Every whole exponent of the models is 2, 3 or 8 (and 7 in x^8's derivative).
+MAX_POWI = 8
 _CMP = {"<": "<", "<=": "<=", ">": ">", ">=": ">=", "==": "==", "!=": "!="}
 
 
@@ -65,6 +72,24 @@ def c_number(value: float) -> str:
     return f"({text})" if value < 0 else text
 
 
+def whole(value: float) -> int | None:
+    """value as an int, if it is a whole number of magnitude <= MAX_POWI."""
+    return int(value) if math.isfinite(value) and value.is_integer() and abs(value) <= MAX_POWI \
+        else None
+
+
+def whole_exponent(e) -> int | None:
+    """k, when the exponent e is numbers and arithmetic (no names: consts
+    are numbers by now) of value a whole k with |k| <= MAX_POWI."""
+    for n in walk(e):
+        if not (isinstance(n, (ast.Num, ast.Neg)) or isinstance(n, ast.BinOp) and n.op in "+-*/"):
+            return None
+    try:
+        return whole(float(evaluate(e, {})))
+    except (ArithmeticError, ValueError):
+        return None
+
+
 class Emitter:
     """Knows the IR's names and prints expressions as C."""
 
@@ -93,6 +118,14 @@ class Emitter:
 
     def num(self, v: float) -> str:
         return c_number(v)
+
+    whole = staticmethod(whole)  # for the Jacobian (jacobian.py), which emit_c imports
+    whole_exponent = staticmethod(whole_exponent)
+
+    @staticmethod
+    def power(a: str, b: str, k: int | None) -> str:
+        """a^b: nm_powi(a, k) for a whole exponent k (whole_exponent), else pow."""
+        return f"pow({a}, {b})" if k is None else f"nm_powi({a}, {k})"
 
     def define(self, q: Quantity, store: str) -> str:
         """The macro that names q in its store (p, x, u, v): its one value,
@@ -242,7 +275,7 @@ class Emitter:
     def _BinOp(self, e):
         a, b = self.expr(e.left), self.expr(e.right)
         if e.op == "^":
-            return f"pow({a}, {b})"
+            return self.power(a, b, whole_exponent(e.right))
         return f"({a} {e.op} {b})"
 
     def _Compare(self, e):
@@ -272,6 +305,8 @@ class Emitter:
             store = {"param": "p", "state": "x", "input": "u", "let": "v"}[q.kind]
             return f"nm_{e.func}_(&{self.at(store, q, '0')}, {q.size}, {q.stride})"
         args = [self.expr(a) for a in e.args]
+        if e.func == "pow":
+            return self.power(args[0], args[1], whole_exponent(e.args[1]))
         if e.func in ("step", "pulse", "noise"):
             args = ["ev", "t"] + args
         elif e.func in ("ramp",):

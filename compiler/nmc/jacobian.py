@@ -69,6 +69,7 @@ class _Derivatives:
         self.value: dict = {}   # id(node) -> C text of its value
         self.grad: dict = {}    # id(node) -> {state index: C text}
         self.let_grad: dict = {}
+        self.numbers: set = set()  # id(node) of subtrees of numbers and arithmetic only
         self.lets = {q.name: q for q in ir.lets}
         self.states = {q.name: q.offset for q in ir.states}
         self.delays = {dl.index: dl for dl in ir.delays}
@@ -98,6 +99,8 @@ class _Derivatives:
         if isinstance(n, ast.Ref) and n.name in self.lets:
             self.ensure_let(n.name)  # a delay's source may read a let x' does not
         if isinstance(n, (ast.Num, ast.Ref, ast.Index)):
+            if isinstance(n, ast.Num):
+                self.numbers.add(id(n))
             return self.c.expr(n)
         saved = getattr(self.c, "_texts", None)
         self.c._texts = {id(k): self.value[id(k)] for k in children(n)}
@@ -105,6 +108,10 @@ class _Derivatives:
             text = getattr(self.c, "_" + type(n).__name__)(n)
         finally:
             self.c._texts = saved
+        if (isinstance(n, ast.Neg) or isinstance(n, ast.BinOp) and n.op in "+-*/") \
+                and all(id(k) in self.numbers for k in children(n)):
+            self.numbers.add(id(n))  # numbers only: no temporary (x^-2 does not read its -2)
+            return text
         return self.temp(text, "w")
 
     def _entry(self, text: str) -> str:
@@ -180,9 +187,11 @@ class _Derivatives:
 
     def _power(self, w, a, b, ga, gb, exponent) -> dict:
         parts = []
-        if ga and isinstance(exponent, ast.Num):  # the usual case: x^2, x^2.368
-            e, num = exponent.value, self.c.num
-            factor = f"{num(e)} * pow({a}, {num(e - 1.0)})"
+        # a number (the usual case: x^2, x^2.368) or a whole one (x^-2, x^(2 * 2))
+        e = exponent.value if isinstance(exponent, ast.Num) else self.c.whole_exponent(exponent)
+        if ga and e is not None:
+            num = self.c.num
+            factor = f"{num(e)} * {self.c.power(a, num(e - 1.0), self.c.whole(e - 1.0))}"
             if e < 1.0:  # as sqrt: 0, not inf, at a = 0
                 factor = f"(({a} != 0.0) ? {factor} : 0.0)"
             parts.append(("1.0" if e == 1.0 else f"(2.0 * {a})" if e == 2.0 else

@@ -1,6 +1,8 @@
 """Lowering: SI values, declared units for bare numbers, dependency order,
 and the generated C compared with a checked-in golden file."""
 import os
+import re
+import subprocess
 import textwrap
 from pathlib import Path
 
@@ -79,6 +81,46 @@ def test_generated_c_matches_golden():
         golden.parent.mkdir(exist_ok=True)
         golden.write_text(c)
     assert c == golden.read_text(), "generated C changed; rerun with NM_UPDATE_GOLDEN=1 if intended"
+
+
+def test_whole_powers_are_products_and_other_powers_pow():
+    """x^k and pow(x, k) for a whole number k, |k| <= 8, written in the model
+    (a literal, a const, arithmetic of numbers) are nm_powi(x, k), in the
+    values and in the derived Jacobian's k x^(k-1); other exponents pow."""
+    c = emit_c(lower("""
+    model m
+    const n = 3
+    param q = 2.5
+    state x = 1
+    let a = x^3
+    let b = x^-2
+    let c = pow(x, 4)
+    let d = x^2.5
+    let e = x^q
+    let f = x^n + x^(2 * 2) + x^9
+    x' = (a + b + c + d + e + f) * 1 1/s
+    """))
+    for line in ["V_a = nm_powi(S_x, 3);", "V_b = nm_powi(S_x, -2);", "V_c = nm_powi(S_x, 4);",
+                 "V_d = pow(S_x, 2.5);", "V_e = pow(S_x, P_q);",
+                 "V_f = ((nm_powi(S_x, 3) + nm_powi(S_x, 4)) + pow(S_x, 9.0));",
+                 # the Jacobian (x^-2's 0 at x = 0 as a const exponent's -2.0 had it)
+                 "const double nm_w2 = 3.0 * nm_powi(S_x, 2);",
+                 "const double nm_w4 = ((S_x != 0.0) ? (-2.0) * nm_powi(S_x, -3) : 0.0);",
+                 "const double nm_w6 = 4.0 * nm_powi(S_x, 3);",
+                 "const double nm_w8 = 2.5 * pow(S_x, 1.5);",
+                 "const double nm_w10 = P_q * pow(S_x, P_q - 1.0);",
+                 "const double nm_w12 = 9.0 * nm_powi(S_x, 8);"]:
+        assert "    " + line + "\n" in c, line
+    assert set(re.findall(r"\b(?:nm_powi|pow)\([^()]*\)", c)) == {
+        "nm_powi(S_x, 3)", "nm_powi(S_x, -2)", "nm_powi(S_x, 4)", "pow(S_x, 2.5)", "pow(S_x, P_q)",
+        "pow(S_x, 9.0)", "nm_powi(S_x, 2)", "nm_powi(S_x, -3)", "pow(S_x, 1.5)",
+        "pow(S_x, P_q - 1.0)", "nm_powi(S_x, 8)"}
+    # warning-free, as models are built (the -2's temporary is gone, not unused)
+    proc = subprocess.run([os.environ.get("CC", "cc"), "-std=c99", "-O2", "-c", "-Wall", "-Wextra",
+                           "-Werror", "-x", "c", "-", "-o", os.devnull,
+                           "-I", str(REPO / "runtime" / "include")], input=c, capture_output=True,
+                          text=True)
+    assert proc.returncode == 0, proc.stderr[-3000:]
 
 
 def test_a_newline_inside_parentheses_continues_the_statement():

@@ -15,6 +15,7 @@
 #ifndef NM_NM_H
 #define NM_NM_H
 
+#include <math.h>
 #include <stddef.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -343,6 +344,52 @@ double nm_gammaincc(double a, double x);
 double nm_gammainc_dx(double a, double x);
 /** The x with P(a, x) = p (SciPy's gammaincinv), for 0 <= p < 1; else NaN. */
 double nm_gammaincinv(double a, double p);
+
+/* ------------------------------------------------------ integer powers */
+
+/** x^k for a whole k by products, without libm's pow: generated code's x^k
+ * and pow(x, k) where k is a whole number with |k| <= 8 written in the
+ * model (emit_c.py's MAX_POWI), in its values and its derived Jacobian.
+ * At most 4 products (x^8: 3 squarings), then 1 / x^|k| for k < 0: within
+ * (|k| - 1) 2^-53 (k > 0) or |k| 2^-53 (k < 0) of x^k relatively, to first
+ * order, i.e. at most that many ulp; pow is within 0.52 ulp (glibc), so the
+ * two may differ by a few ulp (test_powi.c: at most 5 for k = 8, 7 for -8).
+ * k = 0, 1, 2, -1 are one rounding or none, correctly rounded (pow is not
+ * in about 0.1 % of x), as gcc already made of pow(x, 2.0) and pow(x, -1.0).
+ * Special values as pow's: x^0 = 1 (also for NaN), (+-0)^-k = inf with the
+ * sign of x for odd k, (+-inf)^-k = 0 likewise. k < 0 takes pow where x^|k|
+ * overflowed or is subnormal (1 / x^|k| then could be a subnormal, not 0,
+ * or lose bits); only there is errno set (ERANGE), as pow sets it. */
+static inline double nm_powi(double x, int k)
+{
+    unsigned n = k < 0 ? 0u - (unsigned)k : (unsigned)k;
+    double x2 = x * x, r;
+    switch (n) { /* the fewest products, the shortest chain; a constant k leaves one case */
+    case 0: return 1.0;
+    case 1: r = x; break;
+    case 2: r = x2; break;
+    case 3: r = x2 * x; break;
+    case 4: r = x2 * x2; break;
+    case 5: r = x2 * x2 * x; break;
+    case 6: r = x2 * x2 * x2; break;
+    case 7: r = (x2 * x2) * (x2 * x); break;
+    case 8: r = (x2 * x2) * (x2 * x2); break;
+    default: /* binary powering */
+        r = (n & 1u) ? x : 1.0;
+        for (double b = x; (n >>= 1) != 0u;) {
+            b *= b;
+            if (n & 1u)
+                r *= b;
+        }
+    }
+    if (k > 0)
+        return r;
+    /* 1 / x^|k|, unless x^|k| overflowed or is subnormal where the
+     * quotient need not be (x finite, not 0): then pow's */
+    if (!isnormal(r) && isfinite(x) && x != 0.0)
+        return pow(x, (double)k);
+    return 1.0 / r;
+}
 
 /** A recorded column, linearly interpolated over its time points (held beyond). */
 typedef struct nm_table {

@@ -54,7 +54,7 @@ static void lets_at(const nm_eval *ev, double t, const double *x, const double *
     (void)v;
     V_spring = ((-P_k) * S_x);
     V_damper = ((-P_c) * S_v);
-    V_energy = (((0.5 * P_mass) * pow(S_v, 2.0)) + ((0.5 * P_k) * pow(S_x, 2.0)));
+    V_energy = (((0.5 * P_mass) * nm_powi(S_v, 2)) + ((0.5 * P_k) * nm_powi(S_x, 2)));
 }
 
 static void initial(const nm_eval *ev, double *x0)
@@ -277,7 +277,7 @@ const nm_model NM_MODEL = {
     .signals_at = signals_at,
     .next_break = next_break,
     .nm_version = "0.8.0",
-    .hash = "sha256:0322164a3c64fb60f3ce9106c97f1afd86bb6478056b1ff5729e3d568a0429c5",
+    .hash = "sha256:4bd2cd831dfaa62ad8837a67c1dd56a97f693c3093f81682592b4eb0b094497f",
     .lcm_type = "nm_oscillator.frame_t",
     .lcm_fingerprint = UINT64_C(0xc6651d16170b576a),
     .n_lcm_field = 4,
