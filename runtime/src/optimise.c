@@ -329,26 +329,53 @@ static nm_status run_phase(opt_run *r, nlopt_algorithm alg, int maxeval, double 
     return st;
 }
 
-static void json_params(FILE *out, const nm_model *m, const nm_optimisation *o, const double *x)
+/* Whether param i is one the search does not vary but was given (--set,
+ * --params): a result names it too, so that its params reproduce its
+ * objective when read back (a local polish after a global search). */
+static int given_not_varied(const nm_sim *sim, const nm_optimisation *o, int i)
 {
+    if (!sim->user_given[i])
+        return 0;
+    for (int j = 0; j < o->n_vary; j++)
+        if (o->vary[j] == i)
+            return 0;
+    return 1;
+}
+
+/* The point x: the varied params, then the given ones, SI. */
+static void json_params(FILE *out, const nm_sim *sim, const nm_optimisation *o, const double *x)
+{
+    const nm_model *m = sim->model;
     fprintf(out, "{");
     for (int j = 0; j < o->n_vary; j++)
         fprintf(out, "%s\"%s\": %.17g", j ? ", " : "", m->params[o->vary[j]].name, x[j]);
+    for (int i = 0; i < m->n_param; i++)
+        if (given_not_varied(sim, o, i))
+            fprintf(out, ", \"%s\": %.17g", m->params[i].name, sim->p[i]);
     fprintf(out, "}");
 }
 
-/* The varied params in the units they are declared in, for people: "params"
- * stays SI, as --params reads it back. */
-static void json_params_declared(FILE *out, const nm_model *m, const nm_optimisation *o,
+/* One param's value in the unit it is declared in. */
+static void json_declared(FILE *out, const nm_param_info *info, double value, const char *sep)
+{
+    double scale;
+    const char *unit = nm__param_shown(info, &scale);
+    fprintf(out, "%s\"%s\": {\"value\": %.17g, \"unit\": \"%s\"}", sep, info->name, value / scale,
+            unit);
+}
+
+/* The point x in the units the params are declared in, for people:
+ * "params" stays SI, as --params reads it back. */
+static void json_params_declared(FILE *out, const nm_sim *sim, const nm_optimisation *o,
                                  const double *x)
 {
+    const nm_model *m = sim->model;
     fprintf(out, "{");
-    for (int j = 0; j < o->n_vary; j++) {
-        double scale;
-        const char *unit = nm__param_shown(&m->params[o->vary[j]], &scale);
-        fprintf(out, "%s\"%s\": {\"value\": %.17g, \"unit\": \"%s\"}", j ? ", " : "",
-                m->params[o->vary[j]].name, x[j] / scale, unit);
-    }
+    for (int j = 0; j < o->n_vary; j++)
+        json_declared(out, &m->params[o->vary[j]], x[j], j ? ", " : "");
+    for (int i = 0; i < m->n_param; i++)
+        if (given_not_varied(sim, o, i))
+            json_declared(out, &m->params[i], sim->p[i], ", ");
     fprintf(out, "}");
 }
 
@@ -549,7 +576,7 @@ static nm_status write_report(nm_sim *sim, const opt_plan *p, const double *xs,
         fprintf(out, "%s\n    {\"start\": %d, \"objective\": %.17g, \"evaluations\": %ld, "
                 "\"result\": \"%s\", \"params\": ", k ? "," : "", k + 1, res[k].objective,
                 res[k].evaluations, nlopt_result_to_string((nlopt_result)res[k].result));
-        json_params(out, m, o, xs + (size_t)k * (size_t)n);
+        json_params(out, sim, o, xs + (size_t)k * (size_t)n);
         fprintf(out, "}");
         evals += res[k].evaluations;
         failures += res[k].failures;
@@ -572,9 +599,9 @@ static nm_status write_report(nm_sim *sim, const opt_plan *p, const double *xs,
                 "  \"evaluations\": %ld,\n  \"failed_evaluations\": %ld,\n  \"params\": ",
                 kinds[o->objective], best, nlopt_result_to_string((nlopt_result)res[best_k].result),
                 evals, failures);
-        json_params(out, m, o, best_x);
+        json_params(out, sim, o, best_x);
         fprintf(out, ",\n  \"params_declared\": ");
-        json_params_declared(out, m, o, best_x);
+        json_params_declared(out, sim, o, best_x);
         /* an objective or constraint at the equilibrium: where that rest lies */
         double *x_rest = malloc(((size_t)m->n_state + 1) * sizeof *x_rest);
         nm_rest at;

@@ -179,3 +179,18 @@ def nudged(exe, gains):
     assert r.code == 0, r.stderr
     return r.column("t"), r.column("body.ankle")
 
+
+
+def test_an_optimisation_result_names_the_params_it_was_given(tmp_path):
+    """A search's result holds the params it was given but did not vary
+    (here the cocontraction s_h, set), so that --params of it reproduces its
+    objective: a local polish after a global search starts where the global
+    one ended (its result once held the varied gains alone, and the polish
+    started from the default cocontraction instead)."""
+    out = tmp_path / "polished.json"
+    r = run_sim(STANCE, "optimise", "polish_negative", "--maxeval", "60", "--set", "s_h=0.3")
+    assert r.code == 0, r.stderr
+    out.write_text(r.stdout)
+    best = result(r)
+    assert best["params"]["s_h"] == 0.3
+    assert mre_of(STANCE, "--delays", "pade:5", "--params", out) == pytest.approx(best["best"], abs=1e-9)
