@@ -290,6 +290,13 @@ class Simulator:
             raise SimulationError(f"delays: expected exact or pade:N, got {mode!r}")
         self._check(self._lib.nm_sim_set_delays(self._sim, 1, int(order)))
 
+    def _system_size(self) -> int:
+        """The size of system(): model and filter states; the runtime's reason if it has none."""
+        n = self._lib.nm_sim_system_size(self._sim)
+        if n < 0:
+            self._check(1)
+        return n
+
     def system(self):
         """The system the solver integrates, for another integrator: (y0,
         f) with y0 its initial state (the model's states, then with Padé
@@ -297,9 +304,7 @@ class Simulator:
         as a new array. Exact delays need a run's history: set Padé delays
         first (delays("pade:N"))."""
         import numpy as np
-        n = self._lib.nm_sim_system_size(self._sim)
-        if n < 0:
-            self._check(1)
+        n = self._system_size()
         D = ctypes.POINTER(ctypes.c_double)
         y0 = np.empty(n)
         self._check(self._lib.nm_sim_system_initial(self._sim, y0.ctypes.data_as(D)))
@@ -319,9 +324,7 @@ class Simulator:
         from the compiler's derivatives (with Padé delays composed with the
         filters, which are linear)."""
         import numpy as np
-        n = self._lib.nm_sim_system_size(self._sim)
-        if n < 0:
-            self._check(1)
+        n = self._system_size()
         y = np.ascontiguousarray(y, dtype=float)
         if y.size != n:
             raise SimulationError(f"system_jacobian: y has {y.size} values, the system {n}")
@@ -335,9 +338,7 @@ class Simulator:
         """Each of system()'s states' typical magnitude (SI), as the solver
         scales its tolerances and its differences."""
         import numpy as np
-        n = self._lib.nm_sim_system_size(self._sim)
-        if n < 0:
-            self._check(1)
+        n = self._system_size()
         scale = np.empty(n)
         self._check(self._lib.nm_sim_system_scales(self._sim, scale.ctypes.data_as(ctypes.POINTER(ctypes.c_double))))
         return scale

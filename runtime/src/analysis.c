@@ -587,7 +587,7 @@ static void add_through_delays(const double *g, int nd, const double *V, int col
 static nm_status pade_augment(nm_sim *sim, nm_linear *lin, const int *order)
 {
     int n = lin->n_model, nd = lin->nd, m_in = lin->m, p = lin->p, N = sim->pade_order;
-    double a[8], c[8], d;
+    double a[NM_PADE_MAX], c[NM_PADE_MAX], d;
     nm__pade_filter(N, a, c, &d);
     int *first = malloc((size_t)nd * sizeof *first); /* delay i's first filter state, -1: none */
     double *dd = malloc((size_t)nd * sizeof *dd);

@@ -82,7 +82,7 @@ struct nm_delay_line {
     int *inner_first;           /* nd: the delays, each after those nested in it */
     /* Padé mode. */
     int order;
-    double a[8], c[8], d;       /* monic denominator, output row, feedthrough */
+    double a[NM_PADE_MAX], c[NM_PADE_MAX], d; /* monic denominator, output row, feedthrough */
     const double *z;            /* current filter states (nd * order) */
     double *u;                  /* each delay's current input, cached per evaluation */
     unsigned long *u_stamp, stamp;

@@ -198,8 +198,7 @@ nm_status nm_sim_jacobian(nm_sim *sim, const double *x, int derived, double *J)
     if (m->n_state == 0 || m->rhs == NULL)
         return nm__fail(sim, NM_ERR_USAGE, "the model has no states");
     if (derived && m->jacobian == NULL)
-        return nm__fail(sim, NM_ERR_USAGE, "the model has no derived Jacobian (arrays, or a "
-                        "stimulus of a state): the solver takes differences");
+        return nm__fail(sim, NM_ERR_USAGE, NM_NO_DERIVED);
     nm_status st = derived ? nm__jacobian_entries_check(sim) : NM_OK;
     if (st)
         return st;

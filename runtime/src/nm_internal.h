@@ -75,6 +75,9 @@ int nm__sparse_jacobian(const nm_sparse *S, nm__rhs_fn f, void *data, double t, 
 /* The model's derived Jacobian entries all name its states (jacobian.c);
  * else NM_ERR_SOLVER with the first that does not. */
 nm_status nm__jacobian_entries_check(nm_sim *sim);
+/* Why a model has no derived Jacobian, for the calls that want one. */
+#define NM_NO_DERIVED "the model has no derived Jacobian (arrays, or a stimulus of a state): " \
+                      "the solver takes differences"
 /* The derived Jacobian at (t, x) into row-major n_state x n_state J; -1
  * when it failed or memory ran out. */
 int nm__derived_dense(const nm_model *m, const nm_eval *ev, double t, const double *x, double *J);
@@ -376,6 +379,8 @@ void nm__delays_steady(nm_delay_line *L, const double *frozen);
 void nm__delays_perturb(nm_delay_line *L, int i, double h);
 /* The delay times of this run. */
 const double *nm__delays_times(const nm_delay_line *L);
+/* The highest Padé order (--delays pade:N, N = 1..NM_PADE_MAX). */
+#define NM_PADE_MAX 8
 /* The order-N Padé filter that stands for a delay T > 0 in Padé mode
  * (nm__delays_pade_rhs), input u, states z[0..N-1]: T z[k]' = z[k+1]
  * (k < N-1), T z[N-1]' = u - sum a[k] z[k], output c . z + d u (a, c: N

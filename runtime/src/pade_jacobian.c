@@ -6,17 +6,14 @@
  * z_i[k]' = z_i[k+1] / T_i (k < N - 1), z_i[N-1]' = (s_i - a.z_i) / T_i and
  * puts out v_i = c.z_i + d s_i (a zero delay: v_i = s_i). A quantity may
  * read inner delays (the nesting has no cycles), so the total derivatives
- * of s_i and v_i by (x, z) follow with inner delays first. Without it each Jacobian of the He pair's 106 states took 106
- * right-hand sides.
+ * of s_i and v_i by (x, z) follow with inner delays first. Without it each
+ * Jacobian of the He pair's 106 states took 106 right-hand sides.
  */
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "nm_internal.h"
-
-/* The highest Padé order (--delays pade:N). */
-#define NM_PADE_MAX 8
 
 struct nm_pade_jacobian {
     int n, nd, order, width;   /* model states, delays, filter order, n + nd * order */
@@ -29,7 +26,6 @@ struct nm_pade_jacobian {
     const int *inner_first;    /* nd: the delays, each after those nested in it */
     int *first;                /* nd + 1: delay i's entries are first[i] .. first[i + 1] - 1 */
 };
-
 
 nm_status nm__pade_jacobian_open(nm_sim *sim, const nm_delay_line *L, nm_pade_jacobian **out)
 {
@@ -64,13 +60,13 @@ nm_status nm__pade_jacobian_open(nm_sim *sim, const nm_delay_line *L, nm_pade_ja
         nm__pade_jacobian_free(P);
         return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
     }
-    int bad = 0;
     for (int i = 0, e = 0; i <= nd; i++) {
         while (e < m->n_jac_dv && m->jac_dv_row[e] < n + i)
             e++;
         P->first[i] = e;
     }
     /* a quantity's entries by delayed values name only its inner delays */
+    int bad = 0;
     for (int i = 0; i < nd && !bad; i++)
         for (int e = P->first[i]; e < P->first[i + 1] && !bad; e++) {
             int col = m->jac_dv_col[e] - n, inner = 0;
@@ -180,10 +176,11 @@ int nm__pade_jacobian_fill(nm_pade_jacobian *P, const nm_model *m, nm_delay_line
     nm__delays_bind(L, y);
     if (m->jacobian_dv(ev, t, y, P->values) != 0)
         return -1;
+    /* J whole either way (nm_sim_system_jacobian hands it out) */
+    compose(P, m, P->values, P->a, P->c, P->d, J);
     for (int k = 0; k < m->n_jac_dv; k++)
         if (!isfinite(P->values[k]))
             return 1;
-    compose(P, m, P->values, P->a, P->c, P->d, J);
     return 0;
 }
 

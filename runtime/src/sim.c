@@ -519,8 +519,9 @@ nm_status nm_sim_set_delays(nm_sim *sim, nm_delay_mode mode, int pade_order)
 {
     if (sim == NULL)
         return NM_ERR_USAGE;
-    if (mode == NM_DELAY_PADE && (pade_order < 1 || pade_order > 8))
-        return nm__fail(sim, NM_ERR_USAGE, "the Padé order must be 1 to 8, got %d", pade_order);
+    if (mode == NM_DELAY_PADE && (pade_order < 1 || pade_order > NM_PADE_MAX))
+        return nm__fail(sim, NM_ERR_USAGE, "the Padé order must be 1 to %d, got %d", NM_PADE_MAX,
+                        pade_order);
     if (mode != NM_DELAY_PADE && mode != NM_DELAY_EXACT)
         return nm__fail(sim, NM_ERR_USAGE, "unknown delay mode %d", (int)mode);
     sim->delay_mode = mode;

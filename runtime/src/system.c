@@ -124,17 +124,16 @@ nm_status nm_sim_system_jacobian(nm_sim *sim, double t, const double *y, double 
     sim->error[0] = '\0';
     const nm_model *m = sim->model;
     if (m->n_delay > 0 ? m->jacobian_dv == NULL : m->jacobian == NULL)
-        return nm__fail(sim, NM_ERR_USAGE, "the model has no derived Jacobian (arrays, or a "
-                        "stimulus of a state): the solver takes differences");
+        return nm__fail(sim, NM_ERR_USAGE, NM_NO_DERIVED);
     nm_eval ev;
     nm_stim_check check;
     nm_delay_line *L;
     nm_status st = system_open(sim, t, &ev, &check, &L);
-    if (st == NM_OK && m->n_delay == 0 && (st = nm__jacobian_entries_check(sim)) == NM_OK
-        && nm__derived_dense(m, &ev, t, y, J) != 0)
-        st = nm__fail(sim, NM_ERR_SOLVER, "the derived Jacobian failed at t = %g s (or out of memory)", t);
-    else if (st == NM_OK && m->n_delay > 0)
+    if (st == NM_OK && m->n_delay > 0)
         st = pade_jacobian(sim, L, &ev, t, y, J);
+    else if (st == NM_OK && (st = nm__jacobian_entries_check(sim)) == NM_OK
+             && nm__derived_dense(m, &ev, t, y, J) != 0)
+        st = nm__fail(sim, NM_ERR_SOLVER, "the derived Jacobian failed at t = %g s (or out of memory)", t);
     nm__delays_free(L);
     return st;
 }
