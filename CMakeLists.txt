@@ -7,7 +7,8 @@ string(REGEX MATCH "[0-9]+\\.[0-9]+\\.[0-9]+" nm_version "${nm_version_line}")
 if(NOT nm_version)
   message(FATAL_ERROR "no __version__ = \"X.Y.Z\" in compiler/nmc/__init__.py")
 endif()
-project(nm VERSION ${nm_version} LANGUAGES C)
+# C++ only for runtime/src/number_text.cc, the shim over double-conversion.
+project(nm VERSION ${nm_version} LANGUAGES C CXX)
 
 # nm: the runtime library (libnmrt), its cmocka tests, the models under
 # models/ (compiled by nmc at build time) and the Python test suites, all
@@ -16,6 +17,9 @@ project(nm VERSION ${nm_version} LANGUAGES C)
 set(CMAKE_C_STANDARD 99)
 set(CMAKE_C_STANDARD_REQUIRED ON)
 set(CMAKE_C_EXTENSIONS OFF)
+set(CMAKE_CXX_STANDARD 11)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
 if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE RelWithDebInfo)
 endif()

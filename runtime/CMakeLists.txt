@@ -55,6 +55,7 @@ add_library(nmrt STATIC
   src/lapack.c
   src/cli_analysis.c
   src/csv.c
+  src/number_text.cc
   src/npy.c
   src/rows.c
   src/cli.c
@@ -67,12 +68,20 @@ target_include_directories(nmrt PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:include>)
 target_compile_options(nmrt PRIVATE -Wall -Wextra -Werror)
+# The C++ shim needs neither exceptions nor RTTI, so that a C link with
+# libsupc++ (for double-conversion's function-local statics) is all it takes.
+target_compile_options(nmrt PRIVATE $<$<COMPILE_LANGUAGE:CXX>:-fno-exceptions -fno-rtti>)
 # nm_runtime_version(): the project's version (compiler/nmc/__init__.py).
 target_compile_definitions(nmrt PRIVATE NM_RUNTIME_VERSION="${PROJECT_VERSION}")
 target_include_directories(nmrt PUBLIC $<BUILD_INTERFACE:${nm_lcm_c_dir}>)
 add_dependencies(nmrt nm_lcmtypes)
 # LAPACKE is loaded at run time (lapack.c): linking it slows every start.
 find_path(NM_LAPACKE_INCLUDE lapacke.h REQUIRED)
+# double-conversion (libdouble-conversion-dev) writes the CSV numbers; its
+# static library, so that no simulator loads libstdc++ at start.
+find_path(NM_DOUBLE_CONVERSION_INCLUDE double-conversion/double-to-string.h REQUIRED)
+find_library(NM_DOUBLE_CONVERSION NAMES libdouble-conversion.a REQUIRED)
+target_include_directories(nmrt PRIVATE ${NM_DOUBLE_CONVERSION_INCLUDE})
 target_link_libraries(nmrt PUBLIC
   SUNDIALS::cvode_shared
   SUNDIALS::arkode_shared
@@ -88,6 +97,8 @@ target_link_libraries(nmrt PUBLIC
   PkgConfig::LCM
   PkgConfig::JANSSON
   PkgConfig::GSL
+  ${NM_DOUBLE_CONVERSION}
+  supc++
   m)
 set_target_properties(nmrt PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
@@ -115,7 +126,7 @@ set(_nmrt_sanitize "")
 if(NM_SANITIZE)
   set(_nmrt_sanitize "-fsanitize=address,undefined ")
 endif()
-set(_nmrt_libs "-lsundials_cvode -lsundials_arkode -lsundials_kinsol -lsundials_nvecserial -lsundials_sunlinsoldense -lsundials_sunmatrixdense -lsundials_sunlinsolklu -lsundials_sunmatrixsparse -lklu -lnlopt ${_nmrt_lcm} -pthread -ldl -lm")
+set(_nmrt_libs "-lsundials_cvode -lsundials_arkode -lsundials_kinsol -lsundials_nvecserial -lsundials_sunlinsoldense -lsundials_sunmatrixdense -lsundials_sunlinsolklu -lsundials_sunmatrixsparse -lklu -lnlopt ${_nmrt_lcm} ${NM_DOUBLE_CONVERSION} -lsupc++ -pthread -ldl -lm")
 file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/nmrt-link.txt CONTENT
   "${_nmrt_sanitize}-I${CMAKE_CURRENT_SOURCE_DIR}/include $<TARGET_FILE:nmrt> ${_nmrt_libs}\n")
 

@@ -12,8 +12,8 @@ repo=$(cd "$(dirname "$0")/.." && pwd)
 # per-model LCM frames as lcm-spy (Java) would.
 debs=(build-essential cmake pkg-config python3 python3-venv python3-pip
       libsundials-dev libsuitesparse-dev libnlopt-dev liblapacke-dev libcmocka-dev
-      liblcm-dev liblcm-bin libglib2.0-dev libjansson-dev libgsl-dev iproute2
-      openjdk-17-jdk-headless)
+      liblcm-dev liblcm-bin libglib2.0-dev libjansson-dev libgsl-dev libdouble-conversion-dev
+      iproute2 openjdk-17-jdk-headless)
 missing=()
 for p in "${debs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' || missing+=("$p")

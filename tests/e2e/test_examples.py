@@ -115,7 +115,7 @@ def test_csv_header_and_units(sim):
 
 def test_npy_output_equals_the_csv(sim, tmp_path):
     """--out FILE.npy: a structured array with one field per signal, the same
-    doubles as the CSV's %.17g text, bit for bit."""
+    doubles as the CSV's text, bit for bit."""
     out = tmp_path / "release.npy"
     r = sim("oscillator", "--experiment", "release", "--out", str(out))
     assert r.code == 0, r.stderr

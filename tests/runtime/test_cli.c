@@ -140,7 +140,7 @@ static void csv_to_stdout(void **state)
     assert_int_equal(c.rc, 0);
     assert_string_equal(c.err, "");
     const char *head = "t,theta\n# units: s,rad\n# nm 0.8.0, model pendulum_reflex, "
-                       "sha256:0123456789abcdef\n0,0.02\n0.00050000000000000001,";
+                       "sha256:0123456789abcdef\n0,0.02\n0.0005,";
     if (strncmp(c.out, head, strlen(head)) != 0)
         fail_msg("stdout starts \"%.80s\"", c.out);
     int lines = 0;
@@ -190,7 +190,7 @@ static void solver_failure(void **state)
     assert_non_null(strstr(c.err, "x (blowup.nm:3)"));
     assert_non_null(strchr(c.err, '\n'));
     assert_true(strchr(c.err, '\n')[1] == '\0'); /* one line */
-    assert_non_null(strstr(c.out, "\n0.90000000000000002,"));
+    assert_non_null(strstr(c.out, "\n0.9,"));
     done(&c);
 }
 

@@ -1,6 +1,9 @@
-/* The CSV sink's exact text. */
+/* The CSV sink's exact text, and the number text it writes. */
+#include <stdio.h>
+
 #include "test_models.h"
 #include "test_util.h"
+#include "../../runtime/src/number_text.h"
 
 static char *slurp(FILE *f)
 {
@@ -30,9 +33,74 @@ static void writes_header_units_and_rows(void **state)
     assert_string_equal(text, "t,theta,mn.rate\n"
                               "# units: s,rad,1/s\n"
                               "0,0.02,0\n"
-                              "0.001,0.10000000000000001,-1e-300\n");
+                              "0.001,0.1,-1e-300\n");
     free(text);
     fclose(f);
+}
+
+/* Shortest text in %g's layout: where the exponent starts, its sign and two
+ * digits, the signs of zero and infinity, NaN, the extremes. */
+static void number_text_layout(void **state)
+{
+    (void)state;
+    static const struct { double x; const char *text; } cases[] = {
+        {0.0, "0"}, {-0.0, "-0"}, {1.0, "1"}, {-2.5, "-2.5"}, {0.1, "0.1"},
+        {0.1 + 0.2, "0.30000000000000004"}, {1.0 / 3.0, "0.3333333333333333"},
+        {1e-4, "0.0001"}, {1.25e-4, "0.000125"}, {1e-5, "1e-05"}, {1.5e-7, "1.5e-07"},
+        {1e16, "10000000000000000"}, {1e17, "1e+17"}, {123456789012345680.0, "1.2345678901234568e+17"},
+        {1e100, "1e+100"}, {-1e-300, "-1e-300"}, {5e-324, "5e-324"},
+        {2.2250738585072014e-308, "2.2250738585072014e-308"}, {1.7976931348623157e308, "1.7976931348623157e+308"},
+        {HUGE_VAL, "inf"}, {-HUGE_VAL, "-inf"}, {NAN, "nan"},
+    };
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+        char buf[NM_NUMBER_TEXT];
+        int n = nm__number_text(cases[i].x, buf);
+        assert_string_equal(buf, cases[i].text);
+        assert_int_equal(n, (int)strlen(cases[i].text));
+    }
+}
+
+/* Every double reads back from its text as itself, and no shorter text
+ * would: 200,000 bit patterns of every exponent (xorshift, fixed seed),
+ * each against strtod and against %.*g with one digit fewer. */
+static void number_text_round_trips(void **state)
+{
+    (void)state;
+    uint64_t s = 0x9E3779B97F4A7C15u;
+    for (int i = 0; i < 200000; i++) {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        double x;
+        memcpy(&x, &s, sizeof x);
+        if (!isfinite(x))
+            continue;
+        char buf[NM_NUMBER_TEXT], shorter[400];
+        int n = nm__number_text(x, buf);
+        assert_true(n > 0 && n < NM_NUMBER_TEXT);
+        double back = strtod(buf, NULL);
+        if (memcmp(&back, &x, sizeof x) != 0)
+            fail_msg("%s reads back as %.17g, not %.17g", buf, back, x);
+        /* significant digits: from the first nonzero to the last nonzero */
+        int digits = 0, first = -1, last = -1;
+        for (const char *c = buf; *c && *c != 'e'; c++) {
+            if (*c < '0' || *c > '9')
+                continue;
+            if (*c != '0') {
+                if (first < 0)
+                    first = digits;
+                last = digits;
+            }
+            digits++;
+        }
+        digits = first < 0 ? 1 : last - first + 1;
+        if (digits > 1) {
+            snprintf(shorter, sizeof shorter, "%.*g", digits - 1, x);
+            double near = strtod(shorter, NULL);
+            if (memcmp(&near, &x, sizeof x) == 0)
+                fail_msg("%s has %d digits, but %s reads back too", buf, digits, shorter);
+        }
+    }
 }
 
 /* Through a run: the decay model to 0.002 s every 0.001 s. */
@@ -109,6 +177,8 @@ int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(writes_header_units_and_rows),
+        cmocka_unit_test(number_text_layout),
+        cmocka_unit_test(number_text_round_trips),
         cmocka_unit_test(run_to_csv),
         cmocka_unit_test(npy_headers),
     };

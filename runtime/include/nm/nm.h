@@ -517,7 +517,8 @@ typedef struct nm_sink {
 } nm_sink;
 
 /**
- * A sink writing CSV (header row, "# units: ..." row, %.17g values) to f;
+ * A sink writing CSV (header row, "# units: ..." row, values as the shortest
+ * text that reads back to the same double: 0.001, 1.5e-07) to f;
  * f stays the caller's (flushed by end, never closed). The sink owns a small
  * context that its end() frees: use it for one nm_sim_run (or call end
  * yourself if it is never run).
