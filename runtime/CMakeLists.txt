@@ -8,10 +8,11 @@ include(GNUInstallDirs)
 find_package(PkgConfig REQUIRED)
 find_package(Threads REQUIRED)
 pkg_check_modules(LCM REQUIRED IMPORTED_TARGET lcm)
-# jansson (libjansson-dev) parses the --params JSON.
-pkg_check_modules(JANSSON REQUIRED IMPORTED_TARGET jansson)
-# GSL: the regularised incomplete gamma functions (special.c).
-pkg_check_modules(GSL REQUIRED IMPORTED_TARGET gsl)
+# jansson (libjansson-dev) parses the --params JSON; GSL gives the
+# regularised incomplete gamma functions (special.c). Both are linked from
+# their archives (below); pkg-config checks that they are there.
+pkg_check_modules(JANSSON REQUIRED jansson)
+pkg_check_modules(GSL REQUIRED gsl)
 find_program(NM_LCM_GEN lcm-gen REQUIRED)
 file(GLOB nm_lcm_types CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/lcm/*.lcm)
 set(nm_lcm_c_dir ${CMAKE_BINARY_DIR}/lcm/c)
@@ -77,29 +78,44 @@ target_include_directories(nmrt PUBLIC $<BUILD_INTERFACE:${nm_lcm_c_dir}>)
 add_dependencies(nmrt nm_lcmtypes)
 # LAPACKE is loaded at run time (lapack.c): linking it slows every start.
 find_path(NM_LAPACKE_INCLUDE lapacke.h REQUIRED)
-# double-conversion (libdouble-conversion-dev) writes the CSV numbers; its
-# static library, so that no simulator loads libstdc++ at start.
+# double-conversion (libdouble-conversion-dev) writes the CSV numbers.
 find_path(NM_DOUBLE_CONVERSION_INCLUDE double-conversion/double-to-string.h REQUIRED)
-find_library(NM_DOUBLE_CONVERSION NAMES libdouble-conversion.a REQUIRED)
 target_include_directories(nmrt PRIVATE ${NM_DOUBLE_CONVERSION_INCLUDE})
+# Static archives where Debian ships them built PIC (so that they serve
+# nmc build --shared too): resolving the shared libraries' symbols was a
+# quarter of an empty run's process (2.1 -> 1.5 ms with SUNDIALS static). In
+# link order; libsupc++ for double-conversion's function-local statics
+# (its C++ needs no libstdc++), with gcc's unwinder static too
+# (-static-libgcc: no libgcc_s to load). Shared: NLopt and LCM (with glib),
+# which have no archive, and AMD, COLAMD, SuiteSparse_config, jansson and
+# the GSL's CBLAS, whose archives are not PIC.
+set(nm_static_names
+  sundials_cvode sundials_arkode sundials_kinsol sundials_sunlinsolklu sundials_sunmatrixsparse
+  sundials_nvecserial sundials_sunlinsoldense sundials_sunmatrixdense
+  sundials_sunnonlinsolnewton sundials_sunnonlinsolfixedpoint sundials_generic
+  klu btf gsl double-conversion)
+set(nm_shared_names amd colamd suitesparseconfig jansson gslcblas)
+set(nm_linked_libs "")
+foreach(name ${nm_static_names})
+  find_library(NM_LIB_${name} NAMES lib${name}.a REQUIRED)
+  list(APPEND nm_linked_libs ${NM_LIB_${name}})
+endforeach()
+foreach(name ${nm_shared_names})
+  find_library(NM_SO_${name} NAMES lib${name}.so REQUIRED)
+  list(APPEND nm_linked_libs ${NM_SO_${name}})
+endforeach()
+# sunlinsol_klu.h includes klu.h, from SuiteSparse's own directory.
+find_path(NM_KLU_INCLUDE klu.h PATH_SUFFIXES suitesparse REQUIRED)
+target_include_directories(nmrt PRIVATE ${NM_KLU_INCLUDE})
 target_link_libraries(nmrt PUBLIC
-  SUNDIALS::cvode_shared
-  SUNDIALS::arkode_shared
-  SUNDIALS::kinsol_shared
+  ${nm_linked_libs}
+  supc++
+  NLopt::nlopt
+  PkgConfig::LCM
   ${CMAKE_DL_LIBS}
   Threads::Threads
-  NLopt::nlopt
-  SUNDIALS::nvecserial_shared
-  SUNDIALS::sunlinsoldense_shared
-  SUNDIALS::sunmatrixdense_shared
-  SUNDIALS::sunlinsolklu_shared
-  SUNDIALS::sunmatrixsparse_shared
-  PkgConfig::LCM
-  PkgConfig::JANSSON
-  PkgConfig::GSL
-  ${NM_DOUBLE_CONVERSION}
-  supc++
   m)
+target_link_options(nmrt INTERFACE -static-libgcc)
 set_target_properties(nmrt PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
 install(TARGETS nmrt EXPORT nmrtTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
@@ -116,17 +132,17 @@ install(FILES ${CMAKE_CURRENT_BINARY_DIR}/nmrtConfig.cmake ${CMAKE_CURRENT_BINAR
   DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/nmrt)
 
 # nmrt-link.txt: one line of flags for linking a generated model against this
-# build of libnmrt from outside CMake (`nmc build` reads it). The library
-# names are those of Debian's libsundials-dev 6.4; the sanitizer flags must
-# follow the library when it was built with them.
-# LCM's, jansson's and GSL's flags as pkg-config gives them (-llcm and glib's,
-# -ljansson, -lgsl -lgslcblas).
-string(JOIN " " _nmrt_lcm ${LCM_LDFLAGS} ${JANSSON_LDFLAGS} ${GSL_LDFLAGS})
+# build of libnmrt from outside CMake (`nmc build` reads it): the same
+# archives as the target's, then the shared libraries; the sanitizer flags
+# must follow the library when it was built with them.
+# LCM's flags as pkg-config gives them (-llcm and glib's).
+string(JOIN " " _nmrt_lcm ${LCM_LDFLAGS})
+string(JOIN " " _nmrt_linked ${nm_linked_libs})
 set(_nmrt_sanitize "")
 if(NM_SANITIZE)
   set(_nmrt_sanitize "-fsanitize=address,undefined ")
 endif()
-set(_nmrt_libs "-lsundials_cvode -lsundials_arkode -lsundials_kinsol -lsundials_nvecserial -lsundials_sunlinsoldense -lsundials_sunmatrixdense -lsundials_sunlinsolklu -lsundials_sunmatrixsparse -lklu -lnlopt ${_nmrt_lcm} ${NM_DOUBLE_CONVERSION} -lsupc++ -pthread -ldl -lm")
+set(_nmrt_libs "${_nmrt_linked} -lsupc++ -static-libgcc -lnlopt ${_nmrt_lcm} -pthread -ldl -lm")
 file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/nmrt-link.txt CONTENT
   "${_nmrt_sanitize}-I${CMAKE_CURRENT_SOURCE_DIR}/include $<TARGET_FILE:nmrt> ${_nmrt_libs}\n")
 
