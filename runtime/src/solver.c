@@ -649,9 +649,12 @@ static nm_status control_reach(nm_run *r, int *redo)
     if (e > NM_EXTRAPOLATION_TOL || reach * fac > r->reach)
         r->reach = reach * fac;
     /* Past twice the target the step is taken back: at once for ESDIRK,
-     * which restarts at full order, but only far past it for BDF, which
-     * restarts at order 1 (measured: BDF's error is the same either way). */
-    *redo = e > (r->method == NM_METHOD_DIRK ? 2.0 : 10.0) * NM_EXTRAPOLATION_TOL;
+     * which restarts at full order, but only a hundred times past it for
+     * BDF, which restarts at order 1 and climbs back in ~10 steps: at 10x
+     * the He single muscle took 7 steps back at rtol 1e-6, for 1,248 steps
+     * against 1,184 without, and no model's error was smaller for it (the
+     * He models, the pendulum and the stance model at rtol 1e-4 to 1e-8). */
+    *redo = e > (r->method == NM_METHOD_DIRK ? 2.0 : 100.0) * NM_EXTRAPOLATION_TOL;
     return set_max_step(r);
 }
 
