@@ -31,7 +31,15 @@ if(NM_SANITIZE)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
-find_package(SUNDIALS 6.4 REQUIRED)
+# SUNDIALS as tools/build_sundials.sh builds it (tools/setup.sh runs it):
+# Debian's own source at -O2, static; Debian's binaries are unoptimised.
+set(NM_SUNDIALS_PREFIX ${CMAKE_SOURCE_DIR}/.deps/sundials CACHE PATH
+    "SUNDIALS 6.4 install with static, position-independent libraries")
+find_package(SUNDIALS 6.4 CONFIG PATHS ${NM_SUNDIALS_PREFIX} NO_DEFAULT_PATH)
+if(NOT SUNDIALS_FOUND)
+  message(FATAL_ERROR "no SUNDIALS 6.4 in ${NM_SUNDIALS_PREFIX}: run tools/setup.sh "
+                      "(or tools/build_sundials.sh), or set NM_SUNDIALS_PREFIX")
+endif()
 find_package(NLopt REQUIRED)
 find_package(Python3 REQUIRED COMPONENTS Interpreter)
 

@@ -81,21 +81,27 @@ find_path(NM_LAPACKE_INCLUDE lapacke.h REQUIRED)
 # double-conversion (libdouble-conversion-dev) writes the CSV numbers.
 find_path(NM_DOUBLE_CONVERSION_INCLUDE double-conversion/double-to-string.h REQUIRED)
 target_include_directories(nmrt PRIVATE ${NM_DOUBLE_CONVERSION_INCLUDE})
-# Static archives where Debian ships them built PIC (so that they serve
-# nmc build --shared too): resolving the shared libraries' symbols was a
-# quarter of an empty run's process (2.1 -> 1.5 ms with SUNDIALS static). In
-# link order; libsupc++ for double-conversion's function-local statics
-# (its C++ needs no libstdc++), with gcc's unwinder static too
-# (-static-libgcc: no libgcc_s to load). Shared: NLopt and LCM (with glib),
-# which have no archive, and AMD, COLAMD, SuiteSparse_config, jansson and
-# the GSL's CBLAS, whose archives are not PIC.
-set(nm_static_names
+# Static archives: SUNDIALS from NM_SUNDIALS_PREFIX (built PIC, so that
+# nmc build --shared libraries take it too), then those Debian ships PIC;
+# resolving shared libraries' symbols was a quarter of an empty run's
+# process (2.1 -> 1.5 ms with SUNDIALS static). In link order; libsupc++
+# for double-conversion's function-local statics (its C++ needs no
+# libstdc++), with gcc's unwinder static too (-static-libgcc: no libgcc_s
+# to load). Shared: NLopt and LCM (with glib), which have no archive, and
+# AMD, COLAMD, SuiteSparse_config, jansson and the GSL's CBLAS, whose
+# archives are not PIC.
+set(nm_sundials_names
   sundials_cvode sundials_arkode sundials_kinsol sundials_sunlinsolklu sundials_sunmatrixsparse
   sundials_nvecserial sundials_sunlinsoldense sundials_sunmatrixdense
-  sundials_sunnonlinsolnewton sundials_sunnonlinsolfixedpoint sundials_generic
-  klu btf gsl double-conversion)
+  sundials_sunnonlinsolnewton sundials_sunnonlinsolfixedpoint sundials_generic)
+set(nm_static_names klu btf gsl double-conversion)
 set(nm_shared_names amd colamd suitesparseconfig jansson gslcblas)
 set(nm_linked_libs "")
+foreach(name ${nm_sundials_names})
+  find_library(NM_SUNDIALS_LIB_${name} NAMES lib${name}.a PATHS ${NM_SUNDIALS_PREFIX}/lib
+               NO_DEFAULT_PATH REQUIRED)
+  list(APPEND nm_linked_libs ${NM_SUNDIALS_LIB_${name}})
+endforeach()
 foreach(name ${nm_static_names})
   find_library(NM_LIB_${name} NAMES lib${name}.a REQUIRED)
   list(APPEND nm_linked_libs ${NM_LIB_${name}})
@@ -104,6 +110,9 @@ foreach(name ${nm_shared_names})
   find_library(NM_SO_${name} NAMES lib${name}.so REQUIRED)
   list(APPEND nm_linked_libs ${NM_SO_${name}})
 endforeach()
+# Its headers before /usr/include's (libsundials-dev's, of another build),
+# for the runtime and its tests (nm.h itself includes none).
+target_include_directories(nmrt BEFORE PUBLIC $<BUILD_INTERFACE:${NM_SUNDIALS_PREFIX}/include>)
 # sunlinsol_klu.h includes klu.h, from SuiteSparse's own directory.
 find_path(NM_KLU_INCLUDE klu.h PATH_SUFFIXES suitesparse REQUIRED)
 target_include_directories(nmrt PRIVATE ${NM_KLU_INCLUDE})

@@ -7,13 +7,15 @@
 set -euo pipefail
 repo=$(cd "$(dirname "$0")/.." && pwd)
 
-# iproute2: `ip`, which the live test needs inside its network namespace;
+# dpkg-dev and xz-utils: dpkg-source, to unpack Debian's SUNDIALS source
+# (tools/build_sundials.sh); iproute2: `ip`, which the live test needs
+# inside its network namespace;
 # openjdk-17-jdk-headless: javac and java, with which a test decodes the
 # per-model LCM frames as lcm-spy (Java) would.
 debs=(build-essential cmake pkg-config python3 python3-venv python3-pip
       libsundials-dev libsuitesparse-dev libnlopt-dev liblapacke-dev libcmocka-dev
       liblcm-dev liblcm-bin libglib2.0-dev libjansson-dev libgsl-dev libdouble-conversion-dev
-      iproute2 openjdk-17-jdk-headless)
+      dpkg-dev xz-utils iproute2 openjdk-17-jdk-headless)
 missing=()
 for p in "${debs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' || missing+=("$p")
@@ -24,6 +26,9 @@ if [ ${#missing[@]} -gt 0 ]; then
   apt-get update -qq
   apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
 fi
+
+# SUNDIALS at -O2 from Debian's source (Debian's binaries are unoptimised).
+bash "$repo/tools/build_sundials.sh"
 
 venv="$repo/.venv"
 if [ ! -x "$venv/bin/python" ]; then
