@@ -7,7 +7,7 @@ include(GNUInstallDirs)
 # -Wextra, so it is an object library of its own, without -Werror.
 find_package(PkgConfig REQUIRED)
 find_package(Threads REQUIRED)
-pkg_check_modules(LCM REQUIRED IMPORTED_TARGET lcm)
+pkg_check_modules(LCM REQUIRED IMPORTED_TARGET GLOBAL lcm)
 # jansson (libjansson-dev) parses the --params JSON; GSL gives the
 # regularised incomplete gamma functions (special.c). Both are linked from
 # their archives (below); pkg-config checks that they are there.
@@ -27,13 +27,15 @@ foreach(type ${nm_lcm_types})
 endforeach()
 add_custom_command(OUTPUT ${nm_lcm_out}
   COMMAND ${CMAKE_COMMAND} -E make_directory ${nm_lcm_c_dir} ${nm_lcm_py_dir}
-  COMMAND ${NM_LCM_GEN} -c --c-cpath ${nm_lcm_c_dir} --c-hpath ${nm_lcm_c_dir} ${nm_lcm_types}
+  COMMAND ${NM_LCM_GEN} -c --c-no-pubsub --c-cpath ${nm_lcm_c_dir} --c-hpath ${nm_lcm_c_dir} ${nm_lcm_types}
   COMMAND ${NM_LCM_GEN} -p --ppath ${nm_lcm_py_dir} ${nm_lcm_types}
   DEPENDS ${nm_lcm_types}
   COMMENT "lcm-gen: nm message types (C and Python)")
 add_library(nm_lcmtypes OBJECT ${nm_lcm_c})
 target_include_directories(nm_lcmtypes PUBLIC $<BUILD_INTERFACE:${nm_lcm_c_dir}>)
-target_link_libraries(nm_lcmtypes PUBLIC PkgConfig::LCM)
+# Headers only: liblcm is loaded when a run first streams (lcm_api.c), and
+# the types' encoders and decoders need none of it (no pub/sub helpers).
+target_include_directories(nm_lcmtypes PUBLIC ${LCM_INCLUDE_DIRS})
 set_target_properties(nm_lcmtypes PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
 add_library(nmrt STATIC
@@ -53,7 +55,9 @@ add_library(nmrt STATIC
   src/delay.c
   src/analysis.c
   src/optimise.c
+  src/nlopt_api.c
   src/lapack.c
+  src/loader.c
   src/cli_analysis.c
   src/csv.c
   src/number_text.cc
@@ -61,6 +65,7 @@ add_library(nmrt STATIC
   src/rows.c
   src/cli.c
   src/lcm_sink.c
+  src/lcm_api.c
   src/lcm_cli.c
   $<TARGET_OBJECTS:nm_lcmtypes>
 )
@@ -75,6 +80,9 @@ target_compile_options(nmrt PRIVATE $<$<COMPILE_LANGUAGE:CXX>:-fno-exceptions -f
 # nm_runtime_version(): the project's version (compiler/nmc/__init__.py).
 target_compile_definitions(nmrt PRIVATE NM_RUNTIME_VERSION="${PROJECT_VERSION}")
 target_include_directories(nmrt PUBLIC $<BUILD_INTERFACE:${nm_lcm_c_dir}>)
+# LCM's and NLopt's headers only: their libraries are loaded on first use.
+target_include_directories(nmrt PRIVATE ${LCM_INCLUDE_DIRS}
+  $<TARGET_PROPERTY:NLopt::nlopt,INTERFACE_INCLUDE_DIRECTORIES>)
 add_dependencies(nmrt nm_lcmtypes)
 # LAPACKE is loaded at run time (lapack.c): linking it slows every start.
 find_path(NM_LAPACKE_INCLUDE lapacke.h REQUIRED)
@@ -87,9 +95,10 @@ target_include_directories(nmrt PRIVATE ${NM_DOUBLE_CONVERSION_INCLUDE})
 # process (2.1 -> 1.5 ms with SUNDIALS static). In link order; libsupc++
 # for double-conversion's function-local statics (its C++ needs no
 # libstdc++), with gcc's unwinder static too (-static-libgcc: no libgcc_s
-# to load). Shared: NLopt and LCM (with glib), which have no archive, and
-# AMD, COLAMD, SuiteSparse_config, jansson and the GSL's CBLAS, whose
-# archives are not PIC.
+# to load). Shared: AMD, COLAMD, SuiteSparse_config, jansson and the GSL's
+# CBLAS, whose archives are not PIC. NLopt and LCM (with glib), which have
+# no archive, are loaded when a run first optimises or streams
+# (nlopt_api.c, lcm_api.c), as LAPACKE is (lapack.c).
 set(nm_sundials_names
   sundials_cvode sundials_arkode sundials_kinsol sundials_sunlinsolklu sundials_sunmatrixsparse
   sundials_nvecserial sundials_sunlinsoldense sundials_sunmatrixdense
@@ -119,8 +128,6 @@ target_include_directories(nmrt PRIVATE ${NM_KLU_INCLUDE})
 target_link_libraries(nmrt PUBLIC
   ${nm_linked_libs}
   supc++
-  NLopt::nlopt
-  PkgConfig::LCM
   ${CMAKE_DL_LIBS}
   Threads::Threads
   m)
@@ -144,14 +151,12 @@ install(FILES ${CMAKE_CURRENT_BINARY_DIR}/nmrtConfig.cmake ${CMAKE_CURRENT_BINAR
 # build of libnmrt from outside CMake (`nmc build` reads it): the same
 # archives as the target's, then the shared libraries; the sanitizer flags
 # must follow the library when it was built with them.
-# LCM's flags as pkg-config gives them (-llcm and glib's).
-string(JOIN " " _nmrt_lcm ${LCM_LDFLAGS})
 string(JOIN " " _nmrt_linked ${nm_linked_libs})
 set(_nmrt_sanitize "")
 if(NM_SANITIZE)
   set(_nmrt_sanitize "-fsanitize=address,undefined ")
 endif()
-set(_nmrt_libs "${_nmrt_linked} -lsupc++ -static-libgcc -lnlopt ${_nmrt_lcm} -pthread -ldl -lm")
+set(_nmrt_libs "${_nmrt_linked} -lsupc++ -static-libgcc -pthread -ldl -lm")
 file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/nmrt-link.txt CONTENT
   "${_nmrt_sanitize}-I${CMAKE_CURRENT_SOURCE_DIR}/include $<TARGET_FILE:nmrt> ${_nmrt_libs}\n")
 

@@ -29,28 +29,22 @@ static pthread_once_t load_once = PTHREAD_ONCE_INIT;
 static void load(void)
 {
     static const char *const names[] = {"liblapacke.so.3", "liblapacke.so"};
-    for (size_t i = 0; i < sizeof names / sizeof names[0] && lapack.handle == NULL; i++)
-        lapack.handle = dlopen(names[i], RTLD_NOW | RTLD_LOCAL);
-    if (lapack.handle != NULL) {
-        /* POSIX: object and function pointers convert through dlsym */
-        *(void **)&lapack.dgeev = dlsym(lapack.handle, "LAPACKE_dgeev");
-        *(void **)&lapack.dgesv = dlsym(lapack.handle, "LAPACKE_dgesv");
-        *(void **)&lapack.zgesv = dlsym(lapack.handle, "LAPACKE_zgesv");
-    }
-    if (lapack.handle == NULL || !lapack.dgeev || !lapack.dgesv || !lapack.zgesv)
+    lapack.handle = nm__dlopen_first(names, sizeof names / sizeof names[0], "LAPACKE", "liblapacke",
+                                     load_error, sizeof load_error);
+    if (lapack.handle == NULL)
+        return;
+    /* POSIX: object and function pointers convert through dlsym */
+    *(void **)&lapack.dgeev = dlsym(lapack.handle, "LAPACKE_dgeev");
+    *(void **)&lapack.dgesv = dlsym(lapack.handle, "LAPACKE_dgesv");
+    *(void **)&lapack.zgesv = dlsym(lapack.handle, "LAPACKE_zgesv");
+    if (!lapack.dgeev || !lapack.dgesv || !lapack.zgesv)
         nm__format(load_error, sizeof load_error,
-                   "cannot load LAPACKE (liblapacke.so.3): %s; install Debian's liblapacke",
-                   lapack.handle ? "a function is missing" : dlerror());
+                   "cannot load LAPACKE (liblapacke.so.3): a function is missing");
 }
 
 const nm_lapack *nm__lapack_open(char *err, size_t len)
 {
-    pthread_once(&load_once, load);
-    if (load_error[0] != '\0') {
-        nm__format(err, len, "%s", load_error);
-        return NULL;
-    }
-    return &lapack;
+    return nm__loaded(&load_once, load, load_error, &lapack, err, len);
 }
 
 lapack_int nm__dgeev(const nm_lapack *L, lapack_int n, double *a, double *re, double *im, double *vr)

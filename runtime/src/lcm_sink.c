@@ -24,15 +24,13 @@
 #include <string.h>
 #include <time.h>
 
-#include <glib.h>
-#include <lcm/eventlog.h>
-#include <lcm/lcm.h>
 #include <lcm/lcm_coretypes.h>
 
 #include "nm_control_t.h"
 #include "nm_event_t.h"
 #include "nm_frame_t.h"
 #include "nm_schema_t.h"
+#include "lcm_api.h"
 #include "nm_internal.h"
 
 /* A row this much behind the wall clock is an overrun (--realtime). */
@@ -72,6 +70,7 @@ typedef struct pending {
 
 struct nm_lcm_sink {
     const nm_model *model;
+    const nm_lcm_api *api;  /* liblcm, loaded by the first sink */
     lcm_t *lc;
     int own_lc;
     lcm_subscription_t *sub;
@@ -181,7 +180,7 @@ static void log_write(nm_lcm_sink *ls, const char *channel, const void *data, in
     ev.channel = (char *)channel;
     ev.data = (void *)data;
     errno = 0;
-    if (lcm_eventlog_write_event(ls->log, &ev) != 0 || ferror(ls->log->f))
+    if (ls->api->eventlog_write_event(ls->log, &ev) != 0 || ferror(ls->log->f))
         write_failed(ls, "--lcm-log", ls->log_path, t, errno);
 }
 
@@ -190,7 +189,7 @@ static void log_write(nm_lcm_sink *ls, const char *channel, const void *data, in
 static void publish(nm_lcm_sink *ls, const char *channel, const void *data, int len, double t)
 {
     errno = 0;
-    if (lcm_publish(ls->lc, channel, data, (unsigned int)len) < 0 && ls->publish_writes)
+    if (ls->api->publish(ls->lc, channel, data, (unsigned int)len) < 0 && ls->publish_writes)
         write_failed(ls, "--lcm", ls->url, t, errno);
 }
 
@@ -560,7 +559,7 @@ static void drain(nm_lcm_sink *ls)
 {
     if (ls->lc == NULL)
         return;
-    for (int k = 0; k < 100000 && lcm_handle_timeout(ls->lc, 0) > 0; k++)
+    for (int k = 0; k < 100000 && ls->api->handle_timeout(ls->lc, 0) > 0; k++)
         ;
 }
 
@@ -699,7 +698,7 @@ static void wait_until(nm_lcm_sink *ls, double deadline)
         if (rem <= 0.0)
             return;
         if (ls->lc != NULL && rem > 2e-3) {
-            lcm_handle_timeout(ls->lc, (int)((rem - 1e-3) * 1e3));
+            ls->api->handle_timeout(ls->lc, (int)((rem - 1e-3) * 1e3));
             continue;
         }
         struct timespec ts;
@@ -877,16 +876,18 @@ int nm__lcm_channel_ok(const char *channel, char *err, size_t len)
 
 char *nm__lcm_literal(const char *channel)
 {
-    return g_regex_escape_string(channel, -1);
+    char err[256];
+    const nm_lcm_api *api = nm__lcm_open(err, sizeof err);
+    return api != NULL ? api->regex_escape_string(channel, -1) : NULL;
 }
 
 /* Subscribe to exactly this channel (LCM would read it as a pattern). */
-static lcm_subscription_t *subscribe(lcm_t *lc, const char *channel, lcm_msg_handler_t handler,
-                                     void *user)
+static lcm_subscription_t *subscribe(nm_lcm_sink *ls, const char *channel,
+                                     lcm_msg_handler_t handler)
 {
     char *pattern = nm__lcm_literal(channel);
-    lcm_subscription_t *sub = pattern ? lcm_subscribe(lc, pattern, handler, user) : NULL;
-    g_free(pattern);
+    lcm_subscription_t *sub = pattern ? ls->api->subscribe(ls->lc, pattern, handler, ls) : NULL;
+    ls->api->free(pattern);
     return sub;
 }
 
@@ -972,6 +973,10 @@ nm_status nm_lcm_sink_create(const nm_model *model, const nm_lcm_sink_options *o
         return NM_ERR_MEMORY;
     }
     ls->model = model;
+    if ((ls->api = nm__lcm_open(err, errlen)) == NULL) {
+        free(ls);
+        return NM_ERR_IO;
+    }
     ls->notices = opt->notices ? opt->notices : stderr;
     ls->realtime = opt->realtime > 0.0 && isfinite(opt->realtime) ? opt->realtime : 0.0;
     ls->sample = opt->sample;
@@ -1054,7 +1059,7 @@ nm_status nm_lcm_sink_create(const nm_model *model, const nm_lcm_sink_options *o
             nm_lcm_sink_destroy(ls);
             return NM_ERR_USAGE;
         }
-        ls->lc = lcm_create(opt->url[0] ? opt->url : NULL);
+        ls->lc = ls->api->create(opt->url[0] ? opt->url : NULL);
         ls->own_lc = 1;
         if (ls->lc == NULL) {
             nm__format(err, errlen,
@@ -1067,21 +1072,21 @@ nm_status nm_lcm_sink_create(const nm_model *model, const nm_lcm_sink_options *o
         }
     }
     if (ls->lc != NULL) {
-        ls->sub = subscribe(ls->lc, ls->ch_control, on_control, ls);
-        ls->sub_schema = subscribe(ls->lc, ls->ch_schema, on_schema, ls);
+        ls->sub = subscribe(ls, ls->ch_control, on_control);
+        ls->sub_schema = subscribe(ls, ls->ch_schema, on_schema);
         if (ls->sub == NULL || ls->sub_schema == NULL) {
             nm__format(err, errlen, "--lcm: cannot subscribe to '%s'", ls->ch_control);
             nm_lcm_sink_destroy(ls);
             return NM_ERR_USAGE;
         }
-        lcm_subscription_set_queue_capacity(ls->sub, 0); /* never drop a control */
+        ls->api->set_queue_capacity(ls->sub, 0); /* never drop a control */
         /* Per run, to tell this run's messages from another's on the channel. */
-        uint64_t r = ((uint64_t)g_random_int() << 32 | g_random_int()) >> 1;
+        uint64_t r = ((uint64_t)ls->api->random_int() << 32 | ls->api->random_int()) >> 1;
         ls->instance = r != 0 ? (int64_t)r : 1;
         ls->publish_writes = opt->url != NULL && strncmp(opt->url, "file:", 5) == 0;
     }
     if (opt->log_path != NULL) {
-        ls->log = lcm_eventlog_create(opt->log_path, "w");
+        ls->log = ls->api->eventlog_create(opt->log_path, "w");
         if (ls->log == NULL) {
             nm__format(err, errlen, "--lcm-log: cannot open '%s' for writing: %s", opt->log_path,
                        strerror(errno));
@@ -1150,13 +1155,13 @@ void nm_lcm_sink_destroy(nm_lcm_sink *ls)
     if (ls == NULL)
         return;
     if (ls->log != NULL)
-        lcm_eventlog_destroy(ls->log);
+        ls->api->eventlog_destroy(ls->log);
     if (ls->lc != NULL && ls->sub != NULL)
-        lcm_unsubscribe(ls->lc, ls->sub);
+        ls->api->unsubscribe(ls->lc, ls->sub);
     if (ls->lc != NULL && ls->sub_schema != NULL)
-        lcm_unsubscribe(ls->lc, ls->sub_schema);
+        ls->api->unsubscribe(ls->lc, ls->sub_schema);
     if (ls->own_lc && ls->lc != NULL)
-        lcm_destroy(ls->lc);
+        ls->api->destroy(ls->lc);
     free_names(ls);
     free(ls->buf);
     free(ls->queue);

@@ -5,6 +5,7 @@
 #ifndef NM_INTERNAL_H
 #define NM_INTERNAL_H
 
+#include <pthread.h>
 #include <signal.h>
 #include <stdarg.h>
 #include <stdint.h>
@@ -465,6 +466,16 @@ typedef struct nm__cli_own {
 int nm__cli_configure(nm_sim *sim, int argc, char **argv, nm__cli_own *own);
 /* cli_analysis.c: run a sub-command (argv[0] is its name); the exit code. */
 int nm__analysis_main(nm_sim *sim, int argc, char **argv);
+
+/* loader.c: the first of names that dlopen loads (RTLD_NOW | RTLD_LOCAL),
+ * or NULL with err "cannot load WHAT (names[0]): why; install Debian's
+ * PACKAGE". */
+void *nm__dlopen_first(const char *const *names, size_t n, const char *what, const char *package,
+                       char *err, size_t len);
+/* Run load once for the process (pthread_once), then api, or NULL with
+ * err = load_error when load set it. */
+const void *nm__loaded(pthread_once_t *once, void (*load)(void), const char *load_error,
+                       const void *api, char *err, size_t len);
 
 /* lapack.c: LAPACKE loaded on first use (row-major wrappers). */
 #include <complex.h>

@@ -6,6 +6,8 @@
  * starts. An evaluation that fails (no equilibrium, a solver failure) counts
  * as a large penalty and the search goes on.
  */
+#define _POSIX_C_SOURCE 200809L /* fileno */
+
 #include <math.h>
 #include <pthread.h>
 #include <stdint.h>
@@ -13,7 +15,7 @@
 #include <string.h>
 #include <unistd.h>
 
-#include <nlopt.h>
+#include "nlopt_api.h"
 
 #include "nm_internal.h"
 
@@ -35,6 +37,7 @@ typedef struct opt_shared {
 typedef struct opt_run {
     nm_sim *sim;
     const nm_optimisation *o;
+    const nm_nlopt_api *nlopt;
     opt_shared *sh;
     long evals, failures;
     /* functional objectives: what the sink accumulates */
@@ -303,29 +306,30 @@ static nm_status run_phase(opt_run *r, nlopt_algorithm alg, int maxeval, double 
                            nlopt_result *res)
 {
     const nm_optimisation *o = r->o;
-    nlopt_opt opt = nlopt_create(alg, (unsigned)o->n_vary);
+    const nm_nlopt_api *N = r->nlopt;
+    nlopt_opt opt = N->create(alg, (unsigned)o->n_vary);
     if (opt == NULL)
         return nm__fail(r->sim, NM_ERR_MEMORY, "nlopt_create failed");
-    nlopt_set_lower_bounds(opt, o->lo);
-    nlopt_set_upper_bounds(opt, o->hi);
-    nlopt_set_min_objective(opt, nlopt_objective, r);
-    nlopt_set_maxeval(opt, maxeval);
-    nlopt_set_xtol_rel(opt, 1e-12);
+    N->set_lower_bounds(opt, o->lo);
+    N->set_upper_bounds(opt, o->hi);
+    N->set_min_objective(opt, nlopt_objective, r);
+    N->set_maxeval(opt, maxeval);
+    N->set_xtol_rel(opt, 1e-12);
     if (o->maxtime > 0)
-        nlopt_set_maxtime(opt, o->maxtime);
+        N->set_maxtime(opt, o->maxtime);
     nm_status st = NM_OK;
     if (o->has_constraint
-        && nlopt_add_inequality_constraint(opt, nlopt_constraint, r, 1e-9) != NLOPT_SUCCESS)
+        && N->add_inequality_constraint(opt, nlopt_constraint, r, 1e-9) != NLOPT_SUCCESS)
         st = nm__fail(r->sim, NM_ERR_USAGE, "optimise %s: NLopt's %s does not take constraints; "
                       "use an algorithm that does, such as LN_COBYLA or GN_ISRES", o->name,
-                      nlopt_algorithm_name(alg));
+                      N->algorithm_name(alg));
     if (st == NM_OK) {
-        *res = nlopt_optimize(opt, x, f);
+        *res = N->optimize(opt, x, f);
         if (*res < 0 && *res != NLOPT_ROUNDOFF_LIMITED && *res != NLOPT_FORCED_STOP)
             st = nm__fail(r->sim, NM_ERR_SOLVER, "optimise %s: NLopt stopped with %s", o->name,
-                          nlopt_result_to_string(*res));
+                          N->result_to_string(*res));
     }
-    nlopt_destroy(opt);
+    N->destroy(opt);
     return st;
 }
 
@@ -383,6 +387,7 @@ static void json_params_declared(FILE *out, const nm_sim *sim, const nm_optimisa
  * caller's overrides, its algorithm, and the delay mode to restore. */
 typedef struct opt_plan {
     nm_optimisation block;
+    const nm_nlopt_api *nlopt; /* libnlopt, loaded by the first plan */
     nlopt_algorithm alg;
     int global;
     int given_start0;          /* start 0 is the params given (a local search), not drawn */
@@ -407,7 +412,11 @@ static nm_status plan(nm_sim *sim, const char *name, int maxeval, int starts, lo
         return nm__fail(sim, NM_ERR_NAME, "unknown optimisation '%s' (the model has '%s'%s)",
                         name ? name : "", m->optimisations[0].name, m->n_optimisation > 1 ? ", ..." : "");
     }
-    *p = (opt_plan){.block = *found, .mode = sim->delay_mode, .order = sim->pade_order};
+    char err[256];
+    const nm_nlopt_api *N = nm__nlopt_open(err, sizeof err);
+    if (N == NULL)
+        return nm__fail(sim, NM_ERR_IO, "%s", err);
+    *p = (opt_plan){.block = *found, .nlopt = N, .mode = sim->delay_mode, .order = sim->pade_order};
     nm_optimisation *o = &p->block;
     if (maxeval > 0)
         o->maxeval = maxeval;
@@ -418,7 +427,7 @@ static nm_status plan(nm_sim *sim, const char *name, int maxeval, int starts, lo
     p->n_starts = o->starts > 0 ? o->starts : 1;
     p->global = strcmp(o->algorithm, "global") == 0;
     int local = strcmp(o->algorithm, "local") == 0;
-    p->alg = p->global ? NLOPT_GN_CRS2_LM : local ? NLOPT_LN_SBPLX : nlopt_algorithm_from_string(o->algorithm);
+    p->alg = p->global ? NLOPT_GN_CRS2_LM : local ? NLOPT_LN_SBPLX : N->algorithm_from_string(o->algorithm);
     if ((int)p->alg < 0)
         return nm__fail(sim, NM_ERR_USAGE, "optimise %s: NLopt has no algorithm '%s'", o->name,
                         o->algorithm);
@@ -461,7 +470,7 @@ static nm_status one_start(opt_run *run, const opt_plan *p, int k, double *x, nm
 {
     const nm_optimisation *o = &p->block;
     double f = HUGE_VAL;
-    nlopt_srand((unsigned long)o->seed + (unsigned long)k); /* NLopt's generator is per thread */
+    p->nlopt->srand((unsigned long)o->seed + (unsigned long)k); /* NLopt's generator is per thread */
     nlopt_result r = NLOPT_SUCCESS;
     long evals0 = run->evals, failures0 = run->failures;
     nm_status st = run_phase(run, p->alg, o->maxeval, x, &f, &r);
@@ -525,6 +534,7 @@ static nm_status run_all(nm_sim *sim, opt_starts *all, int threads)
     for (int i = 0; st == NM_OK && i < threads; i++) {
         w[i] = (opt_worker){.all = all, .first = i, .step = threads};
         w[i].run = (opt_run){.sim = threads == 1 ? sim : nm__sim_clone(sim), .o = &all->p->block,
+                             .nlopt = all->p->nlopt,
                              .sh = all->sh};
         if (w[i].run.sim == NULL)
             st = nm__fail(sim, NM_ERR_MEMORY, "out of memory");
@@ -570,12 +580,12 @@ static nm_status write_report(nm_sim *sim, const opt_plan *p, const double *xs,
     fprintf(out, "{\n  ");
     nm__json_provenance(out, m);
     fprintf(out, ",\n  \"model\": \"%s\",\n  \"optimisation\": \"%s\",\n  \"algorithm\": \"%s\",\n",
-            m->name, o->name, p->global ? "GN_CRS2_LM + LN_SBPLX" : nlopt_algorithm_name(p->alg));
+            m->name, o->name, p->global ? "GN_CRS2_LM + LN_SBPLX" : p->nlopt->algorithm_name(p->alg));
     fprintf(out, "  \"starts\": [");
     for (int k = 0; k < K; k++) {
         fprintf(out, "%s\n    {\"start\": %d, \"objective\": %.17g, \"evaluations\": %ld, "
                 "\"result\": \"%s\", \"params\": ", k ? "," : "", k + 1, res[k].objective,
-                res[k].evaluations, nlopt_result_to_string((nlopt_result)res[k].result));
+                res[k].evaluations, p->nlopt->result_to_string((nlopt_result)res[k].result));
         json_params(out, sim, o, xs + (size_t)k * (size_t)n);
         fprintf(out, "}");
         evals += res[k].evaluations;
@@ -590,14 +600,14 @@ static nm_status write_report(nm_sim *sim, const opt_plan *p, const double *xs,
     nm_status st = NM_OK;
     if (best_k >= 0) {
         const double *best_x = xs + (size_t)best_k * (size_t)n;
-        opt_run r = {.sim = sim, .o = o};
+        opt_run r = {.sim = sim, .o = o, .nlopt = p->nlopt};
         set_varied(&r, best_x); /* leave the simulation at the best params */
         if (o->has_constraint)
             constraint_value = constrained_at(&r);
         static const char *const kinds[] = {"mre", "integral", "max", "final", "fit"};
         fprintf(out, ",\n  \"objective\": \"%s\",\n  \"best\": %.17g,\n  \"result\": \"%s\",\n"
                 "  \"evaluations\": %ld,\n  \"failed_evaluations\": %ld,\n  \"params\": ",
-                kinds[o->objective], best, nlopt_result_to_string((nlopt_result)res[best_k].result),
+                kinds[o->objective], best, p->nlopt->result_to_string((nlopt_result)res[best_k].result),
                 evals, failures);
         json_params(out, sim, o, best_x);
         fprintf(out, ",\n  \"params_declared\": ");
@@ -703,7 +713,7 @@ nm_status nm_optimise_start(nm_sim *sim, const char *name, int maxeval, int star
     }
     opt_shared sh = {.o = &p.block, .best = HUGE_VAL, .t0 = nm__seconds(), .starts = p.n_starts};
     pthread_mutex_init(&sh.lock, NULL);
-    opt_run run = {.sim = sim, .o = &p.block, .sh = &sh};
+    opt_run run = {.sim = sim, .o = &p.block, .nlopt = p.nlopt, .sh = &sh};
     start_point(sim, &p, k, x);
     st = one_start(&run, &p, k, x, res);
     free(run.fit_t);

@@ -85,3 +85,27 @@ def test_nmc_compile_to_an_unwritable_place_is_one_line(tmp_path):
     assert proc.returncode != 0
     assert proc.stderr == (f"nmc: error: cannot write '{blocker}/decay.c': "
                            f"'{blocker}' is not a directory\n")
+
+
+def _needed(exe):
+    """The shared libraries exe names (its ELF NEEDED entries)."""
+    import subprocess
+    out = subprocess.run(["readelf", "-d", str(exe)], capture_output=True, text=True, check=True).stdout
+    return [line.split("[", 1)[1].rstrip("]") for line in out.splitlines() if "(NEEDED)" in line]
+
+
+def test_a_simulator_loads_lcm_nlopt_and_lapack_only_when_a_run_uses_them(sim, tmp_path):
+    """Start-up: SUNDIALS, KLU and the GSL are linked in, LCM (with glib),
+    NLopt and LAPACKE are loaded by the runs that use them; each shared
+    library more made every process start resolve its symbols."""
+    from conftest import BUILD
+    needed = _needed(BUILD / "models" / "stance")
+    for lib in ("sundials", "klu", "gsl", "lcm", "glib", "nlopt", "lapack", "blas", "stdc++"):
+        assert not any(lib in n for n in needed), (lib, needed)
+    log = tmp_path / "run.lcmlog"
+    r = sim("decay", "--t-end", "0.05", "--lcm-log", str(log), "--out", str(tmp_path / "x.csv"))
+    assert r.code == 0, r.stderr
+    assert log.stat().st_size > 0
+    r = sim("stance", "optimise", "negative", "--starts", "1", "--maxeval", "5")
+    assert r.code == 0, r.stderr
+    assert '"result": "MAXEVAL_REACHED"' in r.stdout  # NLopt ran

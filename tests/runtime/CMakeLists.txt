@@ -37,5 +37,28 @@ nm_add_runtime_test(test_harness_fails test_harness_fails.c WILL_FAIL)
 nm_add_runtime_test(test_delays test_delays.c)
 nm_add_runtime_test(test_special test_special.c)
 nm_add_runtime_test(test_powi test_powi.c)
-# The LCM sink over memq:// and its event log (needs lcm-gen's C types).
+# The LCM sink over memq:// and its event log. The test listens and sends
+# with lcm-gen's publish/subscribe helpers, which the runtime's copy of the
+# types leaves out (it loads liblcm only when a run streams): a copy of the
+# types with them, its own object library (lcm-gen's C is not -Werror
+# clean), linked before libnmrt, so that its definitions are the ones used.
+set(nm_lcm_pubsub_dir ${CMAKE_CURRENT_BINARY_DIR}/lcm_pubsub)
+file(GLOB nm_lcm_pubsub_types CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/runtime/lcm/*.lcm)
+set(nm_lcm_pubsub_c "")
+foreach(type ${nm_lcm_pubsub_types})
+  get_filename_component(stem ${type} NAME_WE)
+  list(APPEND nm_lcm_pubsub_c ${nm_lcm_pubsub_dir}/nm_${stem}.c)
+endforeach()
+add_custom_command(OUTPUT ${nm_lcm_pubsub_c}
+  COMMAND ${CMAKE_COMMAND} -E make_directory ${nm_lcm_pubsub_dir}
+  COMMAND ${NM_LCM_GEN} -c --c-cpath ${nm_lcm_pubsub_dir} --c-hpath ${nm_lcm_pubsub_dir}
+          ${nm_lcm_pubsub_types}
+  DEPENDS ${nm_lcm_pubsub_types}
+  COMMENT "lcm-gen: nm message types with publish/subscribe, for test_lcm")
+add_library(nm_lcm_pubsub OBJECT ${nm_lcm_pubsub_c})
+target_include_directories(nm_lcm_pubsub PUBLIC ${nm_lcm_pubsub_dir})
+target_link_libraries(nm_lcm_pubsub PUBLIC PkgConfig::LCM)
 nm_add_runtime_test(test_lcm test_lcm.c)
+target_sources(test_lcm PRIVATE $<TARGET_OBJECTS:nm_lcm_pubsub>)
+target_include_directories(test_lcm BEFORE PRIVATE ${nm_lcm_pubsub_dir})
+target_link_libraries(test_lcm PRIVATE PkgConfig::LCM)
