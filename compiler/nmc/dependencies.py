@@ -1,6 +1,7 @@
-"""The IR's dependency data: which lets the right-hand side computes, and
-for each delay the lets its source needs, the states it reads and the
-delays evaluated within it (a delay nested in itself is an error)."""
+"""The IR's dependency data: which lets the right-hand side computes, which
+lets each let reads, and for each delay the lets its source needs, the
+states it reads and the delays evaluated within it (a delay nested in
+itself is an error)."""
 from __future__ import annotations
 
 from . import ast
@@ -78,6 +79,16 @@ def _let_reads(ir, states: dict, inputs: set) -> dict:
     for q in ir.lets:  # dependency order: what a let names is done before it
         memo[q.name] = _expr_reads(q.value, memo, states, inputs)
     return memo
+
+
+def let_reads(ir) -> list:
+    """For each let (by its index in ir.lets) the sorted indices of the lets
+    its value names, element by element, one element or reduced; a delayed
+    value is not one of them (its source computes its own lets). What a
+    set of lets needs is these followed transitively: the runtime does it
+    for the signals a run records (nm_model.let_reads)."""
+    row = {q.name: k for k, q in enumerate(ir.lets)}
+    return [sorted({row[r.name] for r, _ in uses(q.value) if r.name in row}) for q in ir.lets]
 
 
 def slice_lets(ir, errors: list) -> None:

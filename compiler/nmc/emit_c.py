@@ -19,6 +19,7 @@ from .builtins import BUILTINS, STATIC_ARGS
 from .evaluate import evaluate
 from .ast import TableRef, walk
 from .ir import IRModel, Quantity
+from .dependencies import let_reads
 from .jacobian import delayed_jacobian, jacobian
 from .lcmtype import lcm_type
 from .shapes import EACH, is_reduction, uses
@@ -221,6 +222,14 @@ class Emitter:
         return self.block([(q.size, f"{target(q) if target else self.lhs(q)} = {self.expr(value(q))};",
                             q.name, value(q)) for q in quantities], indent)
 
+    def guarded(self, k: int, entries, indent: str = "    ") -> list:
+        """C lines for the entries (as for block) run only when need[k] is
+        set: let k and, for a signal, its copy into y."""
+        inner = self.block(entries, indent + "    ")
+        if len(inner) == 1:
+            return [f"{indent}if (need[{k}])"] + inner
+        return [f"{indent}if (need[{k}]) {{"] + inner + [f"{indent}}}"]
+
     def objective(self, o) -> str:
         return "NM_OBJ_" + o.objective.upper()
 
@@ -419,9 +428,31 @@ def _statements(ir: IRModel, c: Emitter) -> dict:
     times = [(d.size, f"T[{d.index}{' + i' if d.size else ''}] = {c.expr(d.time)};", None, d.time)
              for d in ir.delays]
     lets = {q.name: q for q in ir.lets}
+    # signals_some: each let on its own (no loop shared with another, whose
+    # need may differ), then copied if it is a signal; states and inputs always.
+    row = {q.name: k for k, q in enumerate(ir.lets)}
+    some = []
+    for k, q in enumerate(ir.lets):
+        entries = [(q.size, f"{c.lhs(q)} = {c.expr(q.value)};", q.name, q.value)]
+        if not q.internal:
+            entries.append((q.size, f"{at('y', q)} = {c.lhs(q)};", None, None))
+        some += c.guarded(k, entries)
+    some += c.block([e for q, e in zip(ir.signals, copies) if q.kind != "let"])
+    reads = let_reads(ir)
     return {"param_entries": params, "tf_entries": tf, "copy_entries": copies,
+            "some_lines": some, "let_reads": [j for r in reads for j in r],
+            "let_reads_at": _offsets(reads),
+            "signal_let": [row[q.name] if q.kind == "let" else -1 for q in ir.signals],
             "time_entries": times, "deriv_lets": [lets[n] for n in ir.deriv_lets],
             "deriv": lambda q: q.deriv, "dx": lambda q: at("dx", q), "x0": lambda q: at("x0", q),
             "arrays": any(q.size for q in ir.params + ir.signals), "jac": jacobian(ir, c),
             "jac_dv": delayed_jacobian(ir, c),
             "heap": ir.sizes(ir.lets) > HEAP_LETS}
+
+
+def _offsets(lists: list) -> list:
+    """Where each list starts in their concatenation, and its end last."""
+    out = [0]
+    for x in lists:
+        out.append(out[-1] + len(x))
+    return out

@@ -18,6 +18,7 @@ typedef struct expansion {
     nm_signal_info *signals;
     nm_delay_info *delays;
     double *state_scale;
+    int *signal_let;            /* each element's let (nm_model.signal_let) */
     int *lists;                 /* the delays' element-wise inner and state lists */
     char *names;                /* "pool[k].x" of every element */
 } expansion;
@@ -82,6 +83,7 @@ void nm__model_free(const nm_model *model, void *owned)
     free(e->signals);
     free(e->delays);
     free(e->state_scale);
+    free(e->signal_let);
     free(e->lists);
     free(e->names);
     free(e);
@@ -110,9 +112,11 @@ const nm_model *nm__model_expand(const nm_model *m, void **owned)
     e->signals = calloc(m->n_signal > 0 ? (size_t)m->n_signal : 1, sizeof *e->signals);
     e->delays = calloc(m->n_delay > 0 ? (size_t)m->n_delay : 1, sizeof *e->delays);
     e->state_scale = calloc(m->n_state > 0 ? (size_t)m->n_state : 1, sizeof *e->state_scale);
+    e->signal_let = calloc(m->n_signal > 0 ? (size_t)m->n_signal : 1, sizeof *e->signal_let);
     e->lists = calloc(nlists > 0 ? nlists : 1, sizeof *e->lists);
     e->names = malloc(nnames > 0 ? nnames : 1);
-    if (!e->params || !e->signals || !e->delays || !e->state_scale || !e->lists || !e->names) {
+    if (!e->params || !e->signals || !e->delays || !e->state_scale || !e->signal_let || !e->lists
+        || !e->names) {
         nm__model_free(m, e);
         return NULL;
     }
@@ -145,6 +149,7 @@ const nm_model *nm__model_expand(const nm_model *m, void **owned)
                 e->signals[j].name = element_name(&at, r->name, r->split, k);
             if (r->kind == NM_SIGNAL_STATE && j < m->n_state) /* states come first */
                 e->state_scale[j] = m->state_scale ? m->state_scale[i] : 1.0;
+            e->signal_let[j] = m->signal_let ? m->signal_let[i] : -1;
         }
     }
     /* Every element has its row: the generated tables cover the model. */
@@ -191,6 +196,7 @@ const nm_model *nm__model_expand(const nm_model *m, void **owned)
     e->model.signals = e->signals;
     e->model.delays = m->n_delay > 0 ? e->delays : NULL;
     e->model.state_scale = m->state_scale ? e->state_scale : NULL;
+    e->model.signal_let = m->signal_let ? e->signal_let : NULL;
     e->model.n_param_row = m->n_param;
     e->model.n_signal_row = m->n_signal;
     e->model.n_delay_row = m->n_delay;

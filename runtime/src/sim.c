@@ -372,6 +372,52 @@ int nm__repeated_signal(const nm_model *m, const int *list, int n)
     return rep;
 }
 
+int nm__signals_need(const nm_model *m, const int *list, int n, unsigned char **need)
+{
+    *need = NULL;
+    if (m->signals_some == NULL)
+        return 0;
+    size_t nl = m->n_let > 0 ? (size_t)m->n_let : 1;
+    unsigned char *mark = calloc(nl, 1);
+    int *todo = malloc(nl * sizeof *todo);
+    if (mark == NULL || todo == NULL) {
+        free(mark);
+        free(todo);
+        return -1;
+    }
+    /* The recorded lets, then every let a marked one reads, each once. */
+    int top = 0;
+    for (int k = 0; k < n; k++) {
+        int let = m->signal_let[list[k]];
+        if (let >= 0 && !mark[let]) {
+            mark[let] = 1;
+            todo[top++] = let;
+        }
+    }
+    while (top > 0) {
+        int let = todo[--top];
+        for (int j = m->let_reads_at[let]; j < m->let_reads_at[let + 1]; j++) {
+            int read = m->let_reads[j];
+            if (!mark[read]) {
+                mark[read] = 1;
+                todo[top++] = read;
+            }
+        }
+    }
+    free(todo);
+    *need = mark;
+    return 0;
+}
+
+void nm__signals_at(const nm_model *m, const unsigned char *need, const nm_eval *ev, double t,
+                    const double *x, double *y)
+{
+    if (need != NULL)
+        m->signals_some(ev, t, x, y, need);
+    else
+        m->signals_at(ev, t, x, y);
+}
+
 nm_status nm_sim_record(nm_sim *sim, const char *names)
 {
     if (sim == NULL || names == NULL)

@@ -71,6 +71,7 @@ typedef struct nm_run {
     /* Recording. */
     int n_record;
     int *record;
+    unsigned char *need;       /* the lets the recorded signals need (NULL: all) */
     const char **names, **units;
     double *signals, *values;
     /* Live inputs (nm_sim_run_live; all NULL/0 without): the run's own
@@ -706,6 +707,7 @@ static void run_free(nm_run *r)
     free(r->signals);
     free(r->units);
     free(r->names);
+    free(r->need);
     free(r->record);
     nm__delays_free(r->delays);
 }
@@ -722,6 +724,8 @@ static nm_status run_alloc(nm_run *r)
     if (rep >= 0) /* an experiment's record list; nm_sim_record refuses its own */
         return nm__fail(r->sim, NM_ERR_USAGE, "the recorded signals list '%s' twice",
                         m->signals[rep].name);
+    if (nm__signals_need(m, r->record, r->n_record, &r->need) < 0)
+        return nm__fail(r->sim, NM_ERR_MEMORY, "out of memory");
     size_t nr = (size_t)r->n_record;
     r->names = malloc((nr + 1) * sizeof *r->names);
     r->units = malloc((nr + 1) * sizeof *r->units);
@@ -838,7 +842,7 @@ static nm_status emit_row(nm_run *r, const nm_sink *sink, double t_row, double t
     const double *x = r->y ? N_VGetArrayPointer(r->y) : NULL;
     nm__delays_bind(r->delays, x);
     if (m->signals_at != NULL) {
-        m->signals_at(&r->ev, t_eval, x, r->signals);
+        nm__signals_at(m, r->need, &r->ev, t_eval, x, r->signals);
     } else {
         for (int i = 0; i < m->n_signal; i++)
             r->signals[i] = i < m->n_state ? x[i] : NAN;

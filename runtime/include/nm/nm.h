@@ -218,7 +218,7 @@ typedef struct nm_lcm_field {
 /** The layout of nm_model (and of the generated code that fills it): a model
  * is run only by a runtime of the same version. Raised with any change to
  * nm_model or to what generated code may call. */
-#define NM_ABI_VERSION 10
+#define NM_ABI_VERSION 11
 
 /** The model, filled in by generated code. Signals: states, inputs, lets, outputs. */
 typedef struct nm_model {
@@ -321,6 +321,21 @@ typedef struct nm_model {
     int n_jac_dv;
     const int *jac_dv_row, *jac_dv_col;
     int (*jacobian_dv)(const nm_eval *ev, double t, const double *x, double *J);
+
+    /* Some signals only (signals_some NULL: signals_at for all). The lets
+     * are counted as generated (n_let: an array's let is one), internal
+     * ones too: let k's value reads lets let_reads[let_reads_at[k] ..
+     * let_reads_at[k + 1]) (let_reads NULL: none does); signal_let[j] is
+     * the let that signal row j is (each element's, in the model a
+     * simulation runs), -1 for a state or an input. */
+    int n_let;
+    const int *let_reads_at, *let_reads;
+    const int *signal_let;
+    /** As signals_at, for every state and input and the lets marked in
+     * need[0..n_let) (the runtime closes the mark over let_reads); the
+     * other lets' entries of y are left as they are. */
+    void (*signals_some)(const nm_eval *ev, double t, const double *x, double *y,
+                         const unsigned char *need);
 } nm_model;
 
 /** libnmrt's own version ("0.8.0"), to compare with a model's nm_version. */
