@@ -498,6 +498,7 @@ typedef struct fd_target {
     double *x;                 /* n_x, perturbed in place */
     const int *outputs;
     int p;
+    const unsigned char *need; /* the lets the outputs need (nm__signals_need) */
 } fd_target;
 
 static void eval_f_y(fd_target *t, double *f, double *y)
@@ -506,7 +507,7 @@ static void eval_f_y(fd_target *t, double *f, double *y)
     point_rhs(pt, t->x, f);
     if (t->p > 0) {
         nm__delays_bind(pt->L, t->x);
-        pt->m->signals_at(&pt->ev, 0.0, t->x, pt->y);
+        nm__signals_at(pt->m, t->need, &pt->ev, 0.0, t->x, pt->y);
         for (int k = 0; k < t->p; k++)
             y[k] = pt->y[t->outputs[k]];
     }
@@ -731,15 +732,18 @@ nm_status nm_linearise(nm_sim *sim, const int *inputs, int m_in, const int *outp
     nm_status st = nm_equilibrium_rest(sim, lin->x, &lin->rest);
     nm_point pt;
     int have_pt = 0;
+    unsigned char *need = NULL;
     if (st == NM_OK) {
         st = point_init(&pt, sim, NULL);
         have_pt = 1;
     }
+    if (st == NM_OK && nm__signals_need(m, outputs, p, &need) < 0)
+        st = nm__fail(sim, NM_ERR_MEMORY, "out of memory");
     if (st == NM_OK) {
         point_hold_inputs(&pt, lin->x);
         memcpy(lin->u, pt.u, (size_t)m->n_input * sizeof *lin->u);
         nm__delays_bind(pt.L, lin->x);
-        m->signals_at(&pt.ev, 0.0, lin->x, pt.y);
+        nm__signals_at(m, need, &pt.ev, 0.0, lin->x, pt.y);
         for (int k = 0; k < p; k++)
             lin->y[k] = pt.y[outputs[k]];
     }
@@ -776,7 +780,7 @@ nm_status nm_linearise(nm_sim *sim, const int *inputs, int m_in, const int *outp
             memcpy(lin->T, nm__delays_times(pt.L), (size_t)nd * sizeof *lin->T);
             nm__delays_steady(pt.L, frozen);
         }
-        fd_target t = {&pt, lin->x, outputs, p};
+        fd_target t = {&pt, lin->x, outputs, p, need};
         lin->n = n;
         for (int j = 0; j < n; j++)
             fd_column(&t, &lin->x[j], step_for(lin->x[j], state_scale(m, j)), n, lin->A, n,
@@ -840,6 +844,7 @@ nm_status nm_linearise(nm_sim *sim, const int *inputs, int m_in, const int *outp
         st = pade_augment(sim, lin, nm__delays_inner_first(pt.L));
     if (have_pt)
         point_free(&pt);
+    free(need);
     free(frozen);
     free(s_p);
     free(s_m);
@@ -1121,6 +1126,7 @@ typedef struct clamp_system {
     const int *pos, *load;
     const double *target;
     int held[3], n_held;       /* the directions the point can move in (a planar model's two) */
+    unsigned char *need;       /* the lets pos needs (nm__signals_need) */
 } clamp_system;
 
 static int clamp_residual(N_Vector z, N_Vector r, void *data)
@@ -1133,7 +1139,7 @@ static int clamp_residual(N_Vector z, N_Vector r, void *data)
     for (int k = 0; k < c->n_held; k++)
         pt->sim->p[c->load[c->held[k]]] = zz[n + k];
     point_rhs(pt, zz, pt->f);
-    m->signals_at(&pt->ev, 0.0, zz, pt->y);
+    nm__signals_at(m, c->need, &pt->ev, 0.0, zz, pt->y);
     for (int i = 0; i < n; i++)
         rr[i] = pt->pinned[i] ? zz[i] - pt->pin[i] : pt->f[i];
     for (int k = 0; k < c->n_held; k++)
@@ -1155,12 +1161,12 @@ static nm_status clamp_directions(clamp_system *c, const double *x)
     if (xp == NULL)
         return nm__fail(pt->sim, NM_ERR_MEMORY, "out of memory");
     memcpy(xp, x, (size_t)m->n_state * sizeof *xp);
-    m->signals_at(&pt->ev, 0.0, xp, pt->y);
+    nm__signals_at(m, c->need, &pt->ev, 0.0, xp, pt->y);
     for (int k = 0; k < 3; k++)
         p0[k] = pt->y[c->pos[k]];
     for (int j = 0; j < m->n_state; j++) {
         xp[j] = x[j] + 1e-3 * state_scale(m, j) + 1e-3 * fabs(x[j]);
-        m->signals_at(&pt->ev, 0.0, xp, pt->y);
+        nm__signals_at(m, c->need, &pt->ev, 0.0, xp, pt->y);
         xp[j] = x[j];
         for (int k = 0; k < 3; k++)
             moves[k] = fmax(moves[k], fabs(pt->y[c->pos[k]] - p0[k]));
@@ -1186,9 +1192,10 @@ nm_status nm_clamped_rest(nm_sim *sim, const int pos[3], const int load[3], cons
     double kept[3];
     for (int k = 0; k < 3; k++)
         kept[k] = sim->p[load[k]];
-    clamp_system c = {&pt, pos, load, target, {0, 0, 0}, 0};
+    clamp_system c = {&pt, pos, load, target, {0, 0, 0}, 0, NULL};
     SUNContext ctx = NULL;
-    if (st == NM_OK && (SUNContext_Create(NULL, &ctx) != 0 || pin_states(&pt, x) != 0))
+    if (st == NM_OK && (SUNContext_Create(NULL, &ctx) != 0 || pin_states(&pt, x) != 0
+                        || nm__signals_need(m, pos, 3, &c.need) < 0))
         st = nm__fail(sim, NM_ERR_MEMORY, "out of memory");
     if (st == NM_OK)
         st = clamp_directions(&c, x);
@@ -1283,6 +1290,7 @@ nm_status nm_clamped_rest(nm_sim *sim, const int pos[3], const int load[3], cons
     N_VDestroy(r);
     if (ctx != NULL)
         SUNContext_Free(&ctx);
+    free(c.need);
     point_free(&pt);
     return st;
 }

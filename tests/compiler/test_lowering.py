@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from nmc.dependencies import let_reads
 from nmc.emit_c import emit_c
 from nmc.pipeline import front_end
 
@@ -81,6 +82,51 @@ def test_generated_c_matches_golden():
         golden.parent.mkdir(exist_ok=True)
         golden.write_text(c)
     assert c == golden.read_text(), "generated C changed; rerun with NM_UPDATE_GOLDEN=1 if intended"
+
+
+def test_signals_some_computes_a_let_only_where_it_is_needed():
+    """let_reads names the lets each let reads (element by element, one
+    element, reduced; a delayed value is none); signals_some computes and
+    copies each let, its delayed look-up too, under its own need[k], states
+    always; and the C compiles warning-free at -O2 (where gcc looks for
+    values that may be used unset)."""
+    ir = lower("""
+    model m
+    param T = 10 ms
+    component unit() {
+      state x = 1
+      let r = 2 * x
+      let s = r + 1
+      x' = -s / 1 s
+    }
+    pool = unit[3]()
+    state z = 0
+    let late = delay(z, T)
+    let total = sum(pool.r) + late
+    let one = pool[1].s
+    let free = exp(-z)
+    z' = (1 - z) / 1 s
+    """)
+    names = [q.name for q in ir.lets]
+    assert {names[k]: {names[j] for j in r} for k, r in enumerate(let_reads(ir))} == {
+        "pool.r": set(), "pool.s": {"pool.r"}, "late": set(), "total": {"pool.r", "late"},
+        "one": {"pool.s"}, "free": set()}
+    c = emit_c(ir)
+    some = c[c.index("static void signals_some("):c.index("static const int let_reads_at[]")]
+    late, pool_s = names.index("late"), names.index("pool.s")
+    assert (f"    if (need[{late}]) {{\n        V_late = nm_delayed(ev, 0, t, x);\n"
+            f"        y[10] = V_late;\n    }}\n") in some
+    assert (f"    if (need[{pool_s}]) {{\n        for (int i = 0; i < 3; i++) {{\n"
+            "            V_pool_s(i) = (V_pool_r(i) + 1.0);\n"
+            "            y[5 + (i) * 2] = V_pool_s(i);\n        }\n    }\n") in some
+    assert some.count("if (need[") == len(names)
+    assert "    y[3] = S_z;\n" in some
+    assert "static const int signal_let[] = { -1, -1, 0, 1, 2, 3, 4, 5 };\n" in c  # by row
+    proc = subprocess.run([os.environ.get("CC", "cc"), "-std=c99", "-O2", "-c", "-Wall", "-Wextra",
+                           "-Werror", "-x", "c", "-", "-o", os.devnull,
+                           "-I", str(REPO / "runtime" / "include")], input=c, capture_output=True,
+                          text=True)
+    assert proc.returncode == 0, proc.stderr[-3000:]
 
 
 def test_whole_powers_are_products_and_other_powers_pow():

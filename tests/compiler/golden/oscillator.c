@@ -119,6 +119,41 @@ static void signals_at(const nm_eval *ev, double t, const double *x, double *y)
     y[5] = V_energy;
 }
 
+/* As signals_at, but only the lets that need marks (the runtime closes it over
+ * let_reads) are computed and copied: a sample skips what it does not record,
+ * delayed look-ups included. */
+static void signals_some(const nm_eval *ev, double t, const double *x, double *y,
+                         const unsigned char *need)
+{
+    const double *p = ev->p;
+    /* v zeroed: the C compiler cannot tell that need marks every let that a
+     * marked one reads. */
+    double u[1], v[3] = {0};
+    (void)p;
+    (void)x;
+    inputs_at(ev, t, u);
+    if (need[0]) {
+        V_spring = ((-P_k) * S_x);
+        y[3] = V_spring;
+    }
+    if (need[1]) {
+        V_damper = ((-P_c) * S_v);
+        y[4] = V_damper;
+    }
+    if (need[2]) {
+        V_energy = (((0.5 * P_mass) * nm_powi(S_v, 2)) + ((0.5 * P_k) * nm_powi(S_x, 2)));
+        y[5] = V_energy;
+    }
+    y[0] = S_x;
+    y[1] = S_v;
+    y[2] = U_force;
+}
+
+/* The lets each let reads: let k's are let_reads[let_reads_at[k] ..
+ * let_reads_at[k + 1]); and the let each signal row is (-1: a state or input). */
+static const int let_reads_at[] = { 0, 0, 0, 0 };
+static const int signal_let[] = { -1, -1, -1, 0, 1, 2 };
+
 static double next_break(const nm_eval *ev, double t)
 {
     const double *p = ev->p;
@@ -277,11 +312,16 @@ const nm_model NM_MODEL = {
     .signals_at = signals_at,
     .next_break = next_break,
     .nm_version = "0.8.0",
-    .hash = "sha256:4bd2cd831dfaa62ad8837a67c1dd56a97f693c3093f81682592b4eb0b094497f",
+    .hash = "sha256:da478e8ecbbce408bfbb24d90bad4f4e1cd60821dd35842c9c9f4ce1a8ed89a4",
     .lcm_type = "nm_oscillator.frame_t",
     .lcm_fingerprint = UINT64_C(0xc6651d16170b576a),
     .n_lcm_field = 4,
     .lcm_fields = lcm_fields,
+    .n_let = 3,
+    .let_reads_at = let_reads_at,
+    .let_reads = NULL,
+    .signal_let = signal_let,
+    .signals_some = signals_some,
 };
 
 #ifndef NM_NO_MAIN /* a program that embeds the model (nm_sim_* on NM_MODEL) defines it */
