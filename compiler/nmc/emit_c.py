@@ -16,10 +16,10 @@ import jinja2
 
 from . import __version__, ast
 from .builtins import BUILTINS, STATIC_ARGS
+from .dependencies import let_reads
 from .evaluate import evaluate
 from .ast import TableRef, walk
 from .ir import IRModel, Quantity
-from .dependencies import let_reads
 from .jacobian import delayed_jacobian, jacobian
 from .lcmtype import lcm_type
 from .shapes import EACH, is_reduction, uses

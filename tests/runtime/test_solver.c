@@ -230,6 +230,120 @@ static void pendulum_experiment_runs(void **state)
     nm_sim_destroy(sim);
 }
 
+/* ------------------------------------------------ signals_some */
+
+/* x' = -x, x(0) = 1, and the lets a = 2 x, b = a + 1, c = b^2 (the chain),
+ * d = -x (alone), each counted when signals_some computes it. */
+static long lets_computed[4];
+
+static const nm_signal_info lets_signals[] = {
+    {"x", "1", NM_SIGNAL_STATE, "lets.nm:2", 0, 0, 0, 0, 0, NULL, 0},
+    {"a", "1", NM_SIGNAL_LET, "lets.nm:3", 0, 0, 1, 0, 0, NULL, 0},
+    {"b", "1", NM_SIGNAL_LET, "lets.nm:4", 0, 0, 2, 0, 0, NULL, 0},
+    {"c", "1", NM_SIGNAL_LET, "lets.nm:5", 0, 0, 3, 0, 0, NULL, 0},
+    {"d", "1", NM_SIGNAL_LET, "lets.nm:6", 0, 0, 4, 0, 0, NULL, 0},
+};
+static const int lets_reads_at[] = {0, 0, 1, 2, 2};
+static const int lets_reads[] = {0, 1};
+static const int lets_signal_let[] = {-1, 0, 1, 2, 3};
+
+static void lets_initial(const nm_eval *ev, double *x0)
+{
+    (void)ev;
+    x0[0] = 1.0;
+}
+
+static int lets_rhs(const nm_eval *ev, double t, const double *x, double *dx)
+{
+    (void)ev;
+    (void)t;
+    dx[0] = -x[0];
+    return 0;
+}
+
+static void lets_signals_at(const nm_eval *ev, double t, const double *x, double *y)
+{
+    (void)ev;
+    (void)t;
+    y[0] = x[0];
+    y[1] = 2.0 * x[0];
+    y[2] = y[1] + 1.0;
+    y[3] = y[2] * y[2];
+    y[4] = -x[0];
+}
+
+static void lets_signals_some(const nm_eval *ev, double t, const double *x, double *y,
+                              const unsigned char *need)
+{
+    (void)ev;
+    (void)t;
+    double v[4] = {0};
+    if (need[0])
+        lets_computed[0]++, v[0] = 2.0 * x[0];
+    if (need[1])
+        lets_computed[1]++, v[1] = v[0] + 1.0;
+    if (need[2])
+        lets_computed[2]++, v[2] = v[1] * v[1];
+    if (need[3])
+        lets_computed[3]++, v[3] = -x[0];
+    y[0] = x[0];
+    for (int k = 0; k < 4; k++)
+        if (need[k])
+            y[k + 1] = v[k];
+}
+
+static const nm_model lets_model = {
+    .abi = NM_ABI_VERSION, .name = "lets", .n_state = 1, .n_signal = 5, .signals = lets_signals,
+    .initial = lets_initial, .rhs = lets_rhs, .signals_at = lets_signals_at,
+    .n_signal_row = 5, .n_let = 4, .let_reads_at = lets_reads_at, .let_reads = lets_reads,
+    .signal_let = lets_signal_let, .signals_some = lets_signals_some,
+};
+
+/* The rows of a run of lets_model recording names, and how many times each
+ * let was computed. */
+static void lets_run(const char *names, mem_sink *out)
+{
+    nm_sim *sim = nm_sim_create(&lets_model);
+    assert_non_null(sim);
+    assert_int_equal(nm_sim_set_t_end(sim, 1.0), NM_OK);
+    assert_int_equal(nm_sim_set_sample(sim, 0.1), NM_OK);
+    assert_int_equal(nm_sim_record(sim, names), NM_OK);
+    memset(lets_computed, 0, sizeof lets_computed);
+    nm_sink sink = mem_sink_of(out);
+    assert_int_equal(nm_sim_run(sim, &sink), NM_OK);
+    assert_int_equal(out->n_row, 11);
+    nm_sim_destroy(sim);
+}
+
+/* A sample computes the lets its recorded signals read, through other
+ * lets, and no other; the values are those of a run recording all. */
+static void samples_compute_only_the_lets_recorded(void **state)
+{
+    (void)state;
+    mem_sink all, c, x;
+    lets_run("x,a,b,c,d", &all);
+    for (int k = 0; k < 4; k++)
+        assert_int_equal(lets_computed[k], 11);
+    lets_run("c", &c);
+    assert_int_equal(lets_computed[0], 11);
+    assert_int_equal(lets_computed[1], 11);
+    assert_int_equal(lets_computed[2], 11);
+    assert_int_equal(lets_computed[3], 0);
+    for (int r = 0; r < 11; r++) {
+        assert_true(mem_at(&c, r, 0) == mem_at(&all, r, 0));
+        assert_true(mem_at(&c, r, 1) == mem_at(&all, r, 4));
+        assert_near(mem_at(&c, r, 1), pow(2.0 * exp(-mem_at(&c, r, 0)) + 1.0, 2), 1e-4);
+    }
+    lets_run("x", &x);
+    for (int k = 0; k < 4; k++)
+        assert_int_equal(lets_computed[k], 0);
+    for (int r = 0; r < 11; r++)
+        assert_true(mem_at(&x, r, 1) == mem_at(&all, r, 1));
+    mem_free(&all);
+    mem_free(&c);
+    mem_free(&x);
+}
+
 static void destroy_null(void **state)
 {
     (void)state;
@@ -250,6 +364,7 @@ int main(void)
         cmocka_unit_test(blowup_time_is_truncated),
         cmocka_unit_test(stateless_model),
         cmocka_unit_test(pendulum_experiment_runs),
+        cmocka_unit_test(samples_compute_only_the_lets_recorded),
         cmocka_unit_test(destroy_null),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
