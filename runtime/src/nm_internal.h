@@ -253,8 +253,9 @@ int nm__record_list(const nm_sim *sim, int **out);
 /* The first signal index that list[0..n) holds twice; -1 if none, -2 when out of memory. */
 int nm__repeated_signal(const nm_model *m, const int *list, int n);
 /* *need = the lets that signals list[0..n) need (n_let bytes, malloc'd,
- * caller frees), or NULL when the model computes every signal at once (no
- * signals_some); -1 when out of memory. */
+ * caller frees), or NULL for signals_at: when the model computes every
+ * signal at once (no signals_some) or they need every let; -1 when out of
+ * memory. */
 int nm__signals_need(const nm_model *m, const int *list, int n, unsigned char **need);
 /* y = the signals at (t, x): at least those need was made for (signals_some),
  * or all of them (need NULL: signals_at). */

@@ -394,6 +394,7 @@ int nm__signals_need(const nm_model *m, const int *list, int n, unsigned char **
             todo[top++] = let;
         }
     }
+    int marked = top;
     while (top > 0) {
         int let = todo[--top];
         for (int j = m->let_reads_at[let]; j < m->let_reads_at[let + 1]; j++) {
@@ -401,10 +402,15 @@ int nm__signals_need(const nm_model *m, const int *list, int n, unsigned char **
             if (!mark[read]) {
                 mark[read] = 1;
                 todo[top++] = read;
+                marked++;
             }
         }
     }
     free(todo);
+    if (marked == m->n_let) { /* all of them: signals_at, whose arrays' lets share loops */
+        free(mark);
+        return 0;
+    }
     *need = mark;
     return 0;
 }

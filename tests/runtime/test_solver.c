@@ -316,31 +316,36 @@ static void lets_run(const char *names, mem_sink *out)
 }
 
 /* A sample computes the lets its recorded signals read, through other
- * lets, and no other; the values are those of a run recording all. */
+ * lets, and no other; the values are those of a run recording all (which
+ * needs every let: signals_at computes them, uncounted). */
 static void samples_compute_only_the_lets_recorded(void **state)
 {
     (void)state;
-    mem_sink all, c, x;
+    mem_sink all, c, d, x;
     lets_run("x,a,b,c,d", &all);
     for (int k = 0; k < 4; k++)
-        assert_int_equal(lets_computed[k], 11);
+        assert_int_equal(lets_computed[k], 0);
     lets_run("c", &c);
     assert_int_equal(lets_computed[0], 11);
     assert_int_equal(lets_computed[1], 11);
     assert_int_equal(lets_computed[2], 11);
     assert_int_equal(lets_computed[3], 0);
-    for (int r = 0; r < 11; r++) {
-        assert_true(mem_at(&c, r, 0) == mem_at(&all, r, 0));
-        assert_true(mem_at(&c, r, 1) == mem_at(&all, r, 4));
-        assert_near(mem_at(&c, r, 1), pow(2.0 * exp(-mem_at(&c, r, 0)) + 1.0, 2), 1e-4);
-    }
+    lets_run("d", &d);
+    for (int k = 0; k < 4; k++)
+        assert_int_equal(lets_computed[k], k == 3 ? 11 : 0);
     lets_run("x", &x);
     for (int k = 0; k < 4; k++)
         assert_int_equal(lets_computed[k], 0);
-    for (int r = 0; r < 11; r++)
+    for (int r = 0; r < 11; r++) {
+        assert_true(mem_at(&c, r, 0) == mem_at(&all, r, 0));
+        assert_true(mem_at(&c, r, 1) == mem_at(&all, r, 4));
+        assert_true(mem_at(&d, r, 1) == mem_at(&all, r, 5));
         assert_true(mem_at(&x, r, 1) == mem_at(&all, r, 1));
+        assert_near(mem_at(&c, r, 1), pow(2.0 * exp(-mem_at(&c, r, 0)) + 1.0, 2), 1e-4);
+    }
     mem_free(&all);
     mem_free(&c);
+    mem_free(&d);
     mem_free(&x);
 }
 
