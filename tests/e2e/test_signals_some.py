@@ -1,7 +1,7 @@
 """A sample computes only the lets that its recorded signals need
 (signals_some in the generated C; the runtime closes the recorded lets over
 the lets they read). Each let recorded alone must read, to the bit, what a
-run recording every signal reads: on a chain of lets over delayed looks-up
+run recording every signal reads: on a chain of lets over delayed look-ups
 and a step (signals_some.nm), on arrays of instances with reductions, one
 element and pathways (reflex_pool_array.nm) and on the He 2001 muscle, with
 exact delays and with Padé filters."""
