@@ -251,10 +251,11 @@ class Simulator:
     def method(self, kind: str):
         """The time stepper for the runs that follow: "auto" (the default:
         ESDIRK when breakpoints come closer than 10 ms on average, else
-        BDF), "bdf" (CVODE) or "dirk" (ARKODE ESDIRK), as --method."""
-        kinds = ("auto", "bdf", "dirk")
+        BDF), "bdf" (CVODE), "dirk" (ARKODE ESDIRK) or "erk" (ARKODE
+        explicit Runge-Kutta, for non-stiff models), as --method."""
+        kinds = ("auto", "bdf", "dirk", "erk")
         if kind not in kinds:
-            raise SimulationError(f"method: expected auto, bdf or dirk, got {kind!r}")
+            raise SimulationError(f"method: expected auto, bdf, dirk or erk, got {kind!r}")
         self._lib.nm_sim_set_method(self._sim, kinds.index(kind))
 
     def max_step(self, h: float = math.inf):
@@ -363,7 +364,7 @@ class Simulator:
         jac (Jacobians) and jac_rhs (their right-hand sides), err_fails,
         conv_fails, setups (linear-solver setups), restarts, t_linear and
         t_run (s of wall time), sparse (KLU) and colours (of its Jacobian),
-        analytic (derived Jacobian), method (1 BDF, 2 ESDIRK) and
+        analytic (derived Jacobian), method (1 BDF, 2 ESDIRK, 3 ERK) and
         taken_back (steps redone because the past they extrapolated was
         off)."""
         s = _Stats()

@@ -227,8 +227,11 @@ static void print_help(const nm_model *m)
           "  --max-step DT       the solver's longest step (default: none)\n"
           "  --method M          the time stepper: bdf (CVODE, orders 1-5), dirk (ARKODE\n"
           "                      ESDIRK, order 4: restarts cheaply at breakpoints, e.g. a\n"
-          "                      noise held 1 ms) or auto (the default: dirk when the\n"
-          "                      breakpoints come closer than 10 ms on average)\n"
+          "                      noise held 1 ms), erk (ARKODE explicit Runge-Kutta,\n"
+          "                      Dormand-Prince 5(4): no Jacobian or linear algebra, for\n"
+          "                      non-stiff models only; --linsol and --jacobian do not\n"
+          "                      apply) or auto (the default: dirk when the breakpoints\n"
+          "                      come closer than 10 ms on average, else bdf)\n"
           "  --stats             after the run, what the solver did, on stderr (steps,\n"
           "                      right-hand sides, Jacobians, failures, restarts, time)\n"
           "  --linsol KIND       the solver's linear algebra: dense, klu (sparse, the\n"
@@ -701,8 +704,10 @@ static int configure(nm_sim *sim, const nm_model *m, const nm_cli *cli)
             nm_sim_set_method(sim, NM_METHOD_BDF);
         else if (strcmp(cli->method, "dirk") == 0)
             nm_sim_set_method(sim, NM_METHOD_DIRK);
+        else if (strcmp(cli->method, "erk") == 0)
+            nm_sim_set_method(sim, NM_METHOD_ERK);
         else
-            return usage_error("--method: expected auto, bdf or dirk, got '%s'", cli->method);
+            return usage_error("--method: expected auto, bdf, dirk or erk, got '%s'", cli->method);
     }
     if (cli->max_step) {
         if ((st = parse_time(m, "--max-step", cli->max_step, &t, err, sizeof err)))
@@ -801,7 +806,9 @@ int nm__cli_configure(nm_sim *sim, int argc, char **argv, nm__cli_own *own)
 static void print_stats(FILE *f, const nm_stats *s)
 {
     char linsol[64];
-    if (s->sparse)
+    if (s->method == NM_METHOD_ERK)
+        nm__format(linsol, sizeof linsol, "no linear solver");
+    else if (s->sparse)
         nm__format(linsol, sizeof linsol, "KLU, the Jacobian in %d colours", s->colours);
     else
         nm__format(linsol, sizeof linsol, "dense LU");
@@ -811,7 +818,10 @@ static void print_stats(FILE *f, const nm_stats *s)
             "delayed values)\n", s->steps, s->rhs, s->jac_rhs, s->jac,
             s->analytic ? "derived" : "by differences", s->err_fails, s->conv_fails, s->setups,
             s->restarts, linsol, s->t_linear, s->t_run,
-            s->method == NM_METHOD_DIRK ? "ARKODE ESDIRK" : "CVODE BDF", s->taken_back);
+            s->method == NM_METHOD_ERK    ? "ARKODE ERK"
+            : s->method == NM_METHOD_DIRK ? "ARKODE ESDIRK"
+                                          : "CVODE BDF",
+            s->taken_back);
 }
 
 int nm_main(int argc, char **argv, const nm_model *model)

@@ -499,7 +499,7 @@ nm_status nm_sim_set_max_step(nm_sim *sim, double max_step)
 
 void nm_sim_set_method(nm_sim *sim, nm_method method)
 {
-    if (sim != NULL && method >= NM_METHOD_AUTO && method <= NM_METHOD_DIRK)
+    if (sim != NULL && method >= NM_METHOD_AUTO && method <= NM_METHOD_ERK)
         sim->method = method;
 }
 

@@ -1,6 +1,6 @@
 /*
  * nm_sim_run: the time stepper (stepper.c: CVODE's BDF or ARKODE's
- * ESDIRK; Newton with dense LU or KLU) over the continuity segments between
+ * ESDIRK, Newton with dense LU or KLU; or ARKODE's explicit RK) over the continuity segments between
  * stimulus breakpoints, sampling by the stepper's own interpolation, exact
  * delays' steps past the shortest delay under control (control_reach), and
  * a one-line diagnosis when the solver gives up. CVODE's names below stand
@@ -134,8 +134,9 @@ static nm_status sun_check(nm_run *r, int retval, const char *function)
     if (retval == NM_SUN_NULL)
         return nm__fail(r->sim, NM_ERR_MEMORY, "%s failed: out of memory", function);
     int cv_codes = strncmp(function, "CVode", 5) == 0 && strcmp(function, "CVodeSetLinearSolver") != 0;
-    int ark_codes = strncmp(function, "ARKStep", 7) == 0
-                    && strcmp(function, "ARKStepSetLinearSolver") != 0;
+    int ark_codes = (strncmp(function, "ARKStep", 7) == 0
+                     && strcmp(function, "ARKStepSetLinearSolver") != 0)
+                    || strncmp(function, "ERKStep", 7) == 0;
     const char *flag = cv_codes ? cv_flag_name(retval) : ark_codes ? nm__ark_flag_name(retval) : NULL;
     char reason[700];
     if (flag != NULL)
@@ -146,7 +147,8 @@ static nm_status sun_check(nm_run *r, int retval, const char *function)
         size_t used = strlen(reason);
         nm__format(reason + used, sizeof reason - used, ": %s", r->cvode_msg);
     }
-    if (strcmp(function, "CVode") == 0 || strcmp(function, "ARKStepEvolve") == 0) {
+    if (strcmp(function, "CVode") == 0 || strcmp(function, "ARKStepEvolve") == 0
+        || strcmp(function, "ERKStepEvolve") == 0) {
         solver_failure(r, reason);
         return retval == CV_MEM_FAIL ? NM_ERR_MEMORY : NM_ERR_SOLVER;
     }
@@ -231,7 +233,12 @@ static void solver_failure(nm_run *r, const char *reason)
     double t = r->t_fail_hint;
     if (r->stepper != NULL)
         nm__stepper_time(r->stepper, &t);
-    nm__fail(r->sim, NM_ERR_SOLVER, "solver failed at t = %.6g s: %s", truncate6(t), reason);
+    /* An explicit method's steps on a stiff model are bound by stability:
+     * it runs out of steps, or its error test keeps failing. */
+    int stiff = r->method == NM_METHOD_ERK
+                && (strstr(reason, "ARK_TOO_MUCH_WORK") || strstr(reason, "ARK_ERR_FAILURE"));
+    nm__fail(r->sim, NM_ERR_SOLVER, "solver failed at t = %.6g s: %s%s", truncate6(t), reason,
+             stiff ? " (explicit RK: if the model is stiff, --method bdf or dirk)" : "");
 
     int n = r->model->n_state;
     if (r->stepper == NULL || n <= 0 || nm__stepper_err_weights(r->stepper, r->ewt) != 0)
@@ -567,7 +574,8 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
     r->y_prev = N_VClone(r->y);
     if ((st = sun_check(r, r->y_last && r->y_prev ? 0 : NM_SUN_NULL, "N_VClone")))
         return st;
-    if ((st = linear_solver(r, n)))
+    /* an explicit method solves no linear systems */
+    if (r->method != NM_METHOD_ERK && (st = linear_solver(r, n)))
         return st;
     double *x0 = N_VGetArrayPointer(r->y);
     if (r->start_state != NULL)
@@ -588,7 +596,9 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
     r->stats.method = method;
     r->stepper = nm__stepper_create(method, r->ctx, rhs_wrapper, 0.0, r->y);
     if ((st = sun_check(r, r->stepper ? 0 : NM_SUN_NULL,
-                        method == NM_METHOD_DIRK ? "ARKStepCreate" : "CVodeCreate")))
+                        method == NM_METHOD_ERK    ? "ERKStepCreate"
+                        : method == NM_METHOD_DIRK ? "ARKStepCreate"
+                                                   : "CVodeCreate")))
         return st;
     /* Absolute tolerances per state, scaled by each one's typical magnitude. */
     double *abs_tol = N_VGetArrayPointer(r->ewt);
@@ -606,9 +616,9 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
      * factor 10 each) allow. */
     if ((st = sun_check(r, nm__stepper_setup(r->stepper, r, rtol, r->ewt, r->LS, r->A,
                                              NM_MAX_STEPS, NM_MAX_ERR_FAILS, on_cvode_error),
-                        method == NM_METHOD_DIRK ? "ARKODE set-up" : "CVODE set-up")))
+                        method == NM_METHOD_BDF ? "CVODE set-up" : "ARKODE set-up")))
         return st;
-    if (analytic_wanted(r)) {
+    if (method != NM_METHOD_ERK && analytic_wanted(r)) { /* (ERK: no Jacobian, no sparse) */
         if ((st = use_analytic_jacobian(r)))
             return st;
     } else if (r->sparse != NULL &&
@@ -648,10 +658,11 @@ static nm_status control_reach(nm_run *r, int *redo)
     fac = fmin(2.0, fmax(0.2, fac));
     if (e > NM_EXTRAPOLATION_TOL || reach * fac > r->reach)
         r->reach = reach * fac;
-    /* Past twice the target the step is taken back: at once for ESDIRK,
-     * which restarts at full order, but only far past it for BDF, which
-     * restarts at order 1 (measured: BDF's error is the same either way). */
-    *redo = e > (r->method == NM_METHOD_DIRK ? 2.0 : 10.0) * NM_EXTRAPOLATION_TOL;
+    /* Past twice the target the step is taken back: at once for the one-step
+     * methods, which restart at full order, but only far past it for BDF,
+     * which restarts at order 1 (measured: BDF's error is the same either
+     * way). */
+    *redo = e > (r->method == NM_METHOD_BDF ? 10.0 : 2.0) * NM_EXTRAPOLATION_TOL;
     return set_max_step(r);
 }
 
@@ -802,13 +813,15 @@ static nm_status solver_status(nm_run *r, nm_status st)
 /*
  * Integrate to tout. Without exact delays CV_NORMAL: CVODE steps past tout
  * and interpolates. With them one step at a time, each step's polynomial
- * kept for the delays, then the same interpolation at tout.
+ * kept for the delays, then the same interpolation at tout. The explicit
+ * method always steps one at a time: its dense output is the stepper's
+ * own, made from the steps it sees (stepper.c).
  */
 static nm_status advance(nm_run *r, double tout)
 {
     double tret;
     r->t_fail_hint = tout;
-    if (!r->record_steps)
+    if (!r->record_steps && r->method != NM_METHOD_ERK)
         return solver_status(r, step_check(r, nm__stepper_evolve(r->stepper, tout, r->y, &tret, 0),
                                            "Evolve"));
     nm_status st;
@@ -824,6 +837,8 @@ static nm_status advance(nm_run *r, double tout)
                                               "Evolve"))))
             return st;
         int redo = 0;
+        if (!r->record_steps)
+            continue;
         if ((st = record_step(r, tret)) || (st = control_reach(r, &redo)))
             return st;
         if (redo && r->have_prev && (st = take_back(r, &tret)))

@@ -1,17 +1,25 @@
 /*
- * The time stepper of a run: CVODE's BDF or ARKODE's ESDIRK behind one set
- * of calls, so that solver.c drives either the same way.
+ * The time stepper of a run: CVODE's BDF, ARKODE's ESDIRK or ARKODE's
+ * explicit Runge-Kutta behind one set of calls, so that solver.c drives
+ * each the same way.
  *
  * BDF (variable order 1-5) is cheap per step on smooth stretches, but a
  * restart at a breakpoint starts it again at order 1 with a tiny step: a
  * noise held 1 ms costs ~20 steps a hold. An ESDIRK method (one step, no
  * history) restarts at full order and keeps its step size through
- * ARKStepReset, at ~5 implicit stages a step. Each call returns the
- * SUNDIALS function's own flag; nm__stepper_call names that function.
+ * ARKStepReset, at ~5 implicit stages a step. The explicit method (ERKStep:
+ * ARKStep's implicit machinery, the Newton iterations and linear solves,
+ * is what a non-stiff model does not need) restarts the same way, at a
+ * few right-hand sides a step and no Jacobian; on a stiff model its step
+ * is bound by stability and it gives up (ARK_TOO_MUCH_WORK). Each call
+ * returns the SUNDIALS function's own flag; nm__stepper_call names that
+ * function.
  */
 #include <arkode/arkode_arkstep.h>
+#include <arkode/arkode_erkstep.h>
 #include <cvode/cvode.h>
 #include <cvode/cvode_ls.h>
+#include <nvector/nvector_serial.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -30,6 +38,30 @@
  * stage on that run, at the same error. */
 #define NM_DIRK_PREDICTOR 1
 
+/* Explicit: Dormand-Prince 5(4), 7 stages of which the last is the next
+ * step's first (6 right-hand sides a step). Measured on the delay
+ * benchmarks (tools/bench/delays.py) against Verner 6(5) and Fehlberg
+ * 8(7): see docs/benchmarks.md, "Time steppers". */
+#define NM_ERK_TABLE ARKODE_DORMAND_PRINCE_7_4_5
+/*
+ * ERK's dense output is its own (erk_keep), degree 5 like the method's
+ * order: ARKODE's cubic Hermite made the past (the delays' history) and the
+ * samples a lower order than the steps, whose error test does not see it
+ * (x' = -x(t - 1), polynomial pieces, took 1 s steps and an error of 2.6e-3
+ * at rtol 1e-8); ARKODE's degrees 4 and 5 cost right-hand sides at every
+ * evaluation. Within a run of steps: the Hermite polynomial through y and
+ * y' at the ends of the last two steps, no right-hand sides. The first step
+ * after a restart or stop has no step before it: y and y' at its ends and
+ * y' at 1/3 and 2/3 of it (4 right-hand sides: at the cubic's y there,
+ * then again at the quintic's). y and y' at a step's ends come from
+ * ARKODE's cubic Hermite there, which holds them exactly.
+ */
+#define NM_ERK_POINTS 3
+#define NM_ERK_COEFS 6
+/* ARKODE's own: cubic, as its default (degree 4 for this table) would
+ * evaluate a right-hand side inside the step at every GetDky. */
+#define NM_ERK_DEGREE 3
+
 enum { C_STEPS, C_RHS, C_JAC, C_JAC_RHS, C_ERR, C_CONV, C_SETUPS, C_COUNT };
 
 struct nm_stepper {
@@ -37,6 +69,19 @@ struct nm_stepper {
     void *mem;
     /* CVODE: counts before the last CVodeReInit (which zeroes its own). */
     long base[C_COUNT];
+    /* ERK: y and y' at the last n_pts step ends (oldest first) since the
+     * last restart or stop, where a derivative may jump (broken: the next
+     * step starts them again); the last step's polynomial of degree
+     * poly_degree in s = (t - t_poly) / h_poly, NM_ERK_COEFS coefficients a
+     * state (n_pts < 2: none, ARKODE's own); the right-hand side for the
+     * first step's inner points (y_in, f_in), and how often it was called. */
+    int n_pts, broken, poly_degree;
+    double t_pts[NM_ERK_POINTS], t_poly, h_poly;
+    N_Vector y_pts[NM_ERK_POINTS], f_pts[NM_ERK_POINTS], y_in, f_in[2];
+    double *poly;
+    nm_rhs_fn f;
+    void *user_data;
+    long inner_rhs;
 };
 
 static int is_dirk(const nm_stepper *s)
@@ -44,23 +89,29 @@ static int is_dirk(const nm_stepper *s)
     return s->method == NM_METHOD_DIRK;
 }
 
+static int is_erk(const nm_stepper *s)
+{
+    return s->method == NM_METHOD_ERK;
+}
+
 const char *nm__stepper_call(const nm_stepper *s, const char *op)
 {
     /* Literals, not a formatted buffer: runs go on in threads (optimise). */
-    static const char *const names[][3] = {
-        {"Evolve", "CVode", "ARKStepEvolve"},
-        {"ReInit", "CVodeReInit", "ARKStepReset"},
-        {"SetJacFn", "CVodeSetJacFn", "ARKStepSetJacFn"},
-        {"SetStopTime", "CVodeSetStopTime", "ARKStepSetStopTime"},
-        {"SetMaxStep", "CVodeSetMaxStep", "ARKStepSetMaxStep"},
-        {"GetErrWeights", "CVodeGetErrWeights", "ARKStepGetErrWeights"},
-        {"GetLastOrder", "CVodeGetLastOrder", "ARKStepGetLastOrder"},
-        {"GetDky", "CVodeGetDky", "ARKStepGetDky"},
-        {"GetCurrentTime", "CVodeGetCurrentTime", "ARKStepGetCurrentTime"},
+    static const char *const names[][4] = {
+        {"Evolve", "CVode", "ARKStepEvolve", "ERKStepEvolve"},
+        {"ReInit", "CVodeReInit", "ARKStepReset", "ERKStepReset"},
+        {"SetJacFn", "CVodeSetJacFn", "ARKStepSetJacFn", "ERKStep (no Jacobian)"},
+        {"SetStopTime", "CVodeSetStopTime", "ARKStepSetStopTime", "ERKStepSetStopTime"},
+        {"SetMaxStep", "CVodeSetMaxStep", "ARKStepSetMaxStep", "ERKStepSetMaxStep"},
+        {"GetErrWeights", "CVodeGetErrWeights", "ARKStepGetErrWeights", "ERKStepGetErrWeights"},
+        {"GetLastOrder", "CVodeGetLastOrder", "ARKStepGetLastOrder", "ERKStepGetLastOrder"},
+        {"GetDky", "CVodeGetDky", "ARKStepGetDky", "ERKStepGetDky"},
+        {"GetCurrentTime", "CVodeGetCurrentTime", "ARKStepGetCurrentTime",
+         "ERKStepGetCurrentTime"},
     };
     for (size_t i = 0; i < sizeof names / sizeof names[0]; i++)
         if (strcmp(op, names[i][0]) == 0)
-            return names[i][is_dirk(s) ? 2 : 1];
+            return names[i][is_erk(s) ? 3 : is_dirk(s) ? 2 : 1];
     return op;
 }
 
@@ -96,7 +147,26 @@ nm_stepper *nm__stepper_create(nm_method method, SUNContext ctx, nm_rhs_fn f, do
     if (s == NULL)
         return NULL;
     s->method = method;
-    if (is_dirk(s)) {
+    if (is_erk(s)) {
+        size_t n = (size_t)N_VGetLength(y);
+        s->mem = ERKStepCreate(f, t0, y, ctx);
+        s->poly = malloc((n > 0 ? n : 1) * NM_ERK_COEFS * sizeof *s->poly);
+        s->y_in = N_VClone(y);
+        s->f_in[0] = N_VClone(y);
+        s->f_in[1] = N_VClone(y);
+        int ok = s->poly != NULL && s->y_in != NULL && s->f_in[0] != NULL && s->f_in[1] != NULL;
+        for (int k = 0; k < NM_ERK_POINTS; k++) {
+            s->y_pts[k] = N_VClone(y);
+            s->f_pts[k] = N_VClone(y);
+            ok = ok && s->y_pts[k] != NULL && s->f_pts[k] != NULL;
+        }
+        s->f = f;
+        s->broken = 1;
+        if (s->mem != NULL
+            && (!ok || ERKStepSetTableNum(s->mem, NM_ERK_TABLE) != ARK_SUCCESS
+                || ERKStepSetInterpolantDegree(s->mem, NM_ERK_DEGREE) != ARK_SUCCESS))
+            ERKStepFree(&s->mem);
+    } else if (is_dirk(s)) {
         s->mem = ARKStepCreate(NULL, f, t0, y, ctx);
         if (s->mem != NULL
             && (ARKStepSetTableNum(s->mem, NM_DIRK_TABLE, ARKODE_ERK_NONE) != ARK_SUCCESS
@@ -109,7 +179,7 @@ nm_stepper *nm__stepper_create(nm_method method, SUNContext ctx, nm_rhs_fn f, do
             CVodeFree(&s->mem);
     }
     if (s->mem == NULL) {
-        free(s);
+        nm__stepper_free(&s);
         return NULL;
     }
     return s;
@@ -119,10 +189,21 @@ void nm__stepper_free(nm_stepper **s)
 {
     if (s == NULL || *s == NULL)
         return;
-    if (is_dirk(*s))
+    if (is_erk(*s))
+        ERKStepFree(&(*s)->mem);
+    else if (is_dirk(*s))
         ARKStepFree(&(*s)->mem);
     else
         CVodeFree(&(*s)->mem);
+    N_Vector v[2 * NM_ERK_POINTS + 3] = {(*s)->y_in, (*s)->f_in[0], (*s)->f_in[1]};
+    for (int k = 0; k < NM_ERK_POINTS; k++) {
+        v[3 + 2 * k] = (*s)->y_pts[k];
+        v[4 + 2 * k] = (*s)->f_pts[k];
+    }
+    for (size_t k = 0; k < sizeof v / sizeof v[0]; k++)
+        if (v[k] != NULL)
+            N_VDestroy(v[k]);
+    free((*s)->poly);
     free(*s);
     *s = NULL;
 }
@@ -132,6 +213,15 @@ int nm__stepper_setup(nm_stepper *s, void *user_data, double rtol, N_Vector abst
                       nm_err_fn on_error)
 {
     int rc;
+    if (is_erk(s)) {
+        s->user_data = user_data;
+        if ((rc = ERKStepSetErrHandlerFn(s->mem, on_error, user_data)) != ARK_SUCCESS
+            || (rc = ERKStepSetUserData(s->mem, user_data)) != ARK_SUCCESS
+            || (rc = ERKStepSVtolerances(s->mem, rtol, abstol)) != ARK_SUCCESS
+            || (rc = ERKStepSetMaxNumSteps(s->mem, max_steps)) != ARK_SUCCESS)
+            return rc;
+        return ERKStepSetMaxErrTestFails(s->mem, max_err_fails);
+    }
     if (is_dirk(s)) {
         if ((rc = ARKStepSetErrHandlerFn(s->mem, on_error, user_data)) != ARK_SUCCESS
             || (rc = ARKStepSetUserData(s->mem, user_data)) != ARK_SUCCESS
@@ -152,21 +242,191 @@ int nm__stepper_setup(nm_stepper *s, void *user_data, double rtol, N_Vector abst
 
 int nm__stepper_jac_fn(nm_stepper *s, nm_jac_fn jac)
 {
+    if (is_erk(s)) /* an explicit method takes none */
+        return ARK_ILL_INPUT;
     return is_dirk(s) ? ARKStepSetJacFn(s->mem, jac) : CVodeSetJacFn(s->mem, jac);
 }
 
 int nm__stepper_max_step(nm_stepper *s, double h)
 {
+    if (is_erk(s))
+        return ERKStepSetMaxStep(s->mem, h);
     return is_dirk(s) ? ARKStepSetMaxStep(s->mem, h) : CVodeSetMaxStep(s->mem, h);
 }
 
 int nm__stepper_stop_time(nm_stepper *s, double t)
 {
+    if (is_erk(s))
+        return ERKStepSetStopTime(s->mem, t);
     return is_dirk(s) ? ARKStepSetStopTime(s->mem, t) : CVodeSetStopTime(s->mem, t);
+}
+
+/*
+ * The Taylor coefficients at t of the Hermite polynomial through y and y'
+ * at the n points tp (degree 2n - 1): divided differences on the doubled
+ * nodes, then the Newton form in powers of (x - t) by Horner's rule.
+ */
+static void hermite_taylor(int n, const double *tp, const double *y, const double *f, double t,
+                           double *a)
+{
+    int m = 2 * n;
+    double z[2 * NM_ERK_POINTS], c[2 * NM_ERK_POINTS];
+    for (int j = 0; j < m; j++) {
+        z[j] = tp[j / 2];
+        c[j] = y[j / 2];
+    }
+    for (int k = 1; k < m; k++)
+        for (int j = m - 1; j >= k; j--)
+            c[j] = k == 1 && j % 2 == 1 ? f[j / 2] : (c[j] - c[j - 1]) / (z[j] - z[j - k]);
+    memset(a, 0, (size_t)m * sizeof *a);
+    a[0] = c[m - 1];
+    for (int i = m - 2; i >= 0; i--) {
+        double d = t - z[i];
+        for (int j = m - 1 - i; j >= 1; j--)
+            a[j] = a[j - 1] + d * a[j];
+        a[0] = d * a[0] + c[i];
+    }
+}
+
+/* The last step's polynomial, in s, from the Hermite polynomial through
+ * the points' y and y' (the last step's two ends, or also the one before). */
+static void erk_hermite(nm_stepper *s, int first, int n)
+{
+    sunindextype len = N_VGetLength(s->y_pts[0]);
+    double h = s->h_poly, a[2 * NM_ERK_POINTS], yv[NM_ERK_POINTS], fv[NM_ERK_POINTS];
+    for (sunindextype i = 0; i < len; i++) {
+        for (int p = 0; p < n; p++) {
+            yv[p] = NV_Ith_S(s->y_pts[first + p], i);
+            fv[p] = NV_Ith_S(s->f_pts[first + p], i);
+        }
+        hermite_taylor(n, s->t_pts + first, yv, fv, s->t_poly, a);
+        double *c = s->poly + (size_t)i * NM_ERK_COEFS, hk = 1.0;
+        for (int j = 0; j < NM_ERK_COEFS; j++, hk *= h)
+            c[j] = j < 2 * n ? a[j] * hk : 0.0;
+    }
+    s->poly_degree = 2 * n - 1;
+}
+
+/* The last step's polynomial at s, its k-th derivative in t. */
+static void erk_eval(const nm_stepper *s, double t, int k, N_Vector out)
+{
+    sunindextype len = N_VGetLength(out);
+    double x = (t - s->t_poly) / s->h_poly, w[NM_ERK_COEFS] = {0.0};
+    /* w[j]: d^k/dt^k of s^j */
+    for (int j = k; j < NM_ERK_COEFS; j++) {
+        double v = 1.0;
+        for (int i = 0; i < k; i++)
+            v *= (double)(j - i) / s->h_poly;
+        for (int i = 0; i < j - k; i++)
+            v *= x;
+        w[j] = v;
+    }
+    for (sunindextype i = 0; i < len; i++) {
+        const double *c = s->poly + (size_t)i * NM_ERK_COEFS;
+        double v = 0.0;
+        for (int j = k; j < NM_ERK_COEFS; j++)
+            v += w[j] * c[j];
+        NV_Ith_S(out, i) = v;
+    }
+}
+
+/*
+ * The first step's quintic: y and y' at both ends and y' at s = 1/3 and
+ * 2/3, evaluated at the cubic's y there, then once more at the quintic's
+ * (the second round makes it exact to the order of the step). W maps (y0,
+ * h y0', y1, h y1', h y'(1/3), h y'(2/3)) to the coefficients in s. A
+ * right-hand side that fails keeps the polynomial of the round before.
+ */
+static void erk_first(nm_stepper *s)
+{
+    static const double W[NM_ERK_COEFS][NM_ERK_COEFS] = {
+        {1, 0, 0, 0, 0, 0},
+        {0, 1, 0, 0, 0, 0},
+        {-30, -13.0 / 2, 30, -13.0 / 4, -27.0 / 4, -27.0 / 2},
+        {110, 67.0 / 4, -110, 49.0 / 4, 135.0 / 4, 189.0 / 4},
+        {-135, -18, 135, -63.0 / 4, -189.0 / 4, -54},
+        {54, 27.0 / 4, -54, 27.0 / 4, 81.0 / 4, 81.0 / 4},
+    };
+    erk_hermite(s, 0, 2);
+    sunindextype len = N_VGetLength(s->y_in);
+    double h = s->h_poly;
+    for (int round = 0; round < 2; round++) {
+        for (int q = 0; q < 2; q++) {
+            double t = s->t_poly + h * (q + 1) / 3.0;
+            erk_eval(s, t, 0, s->y_in);
+            s->inner_rhs++;
+            if (s->f(t, s->y_in, s->f_in[q], s->user_data) != 0)
+                return;
+        }
+        for (sunindextype i = 0; i < len; i++) {
+            double d[NM_ERK_COEFS] = {NV_Ith_S(s->y_pts[0], i), h * NV_Ith_S(s->f_pts[0], i),
+                                      NV_Ith_S(s->y_pts[1], i), h * NV_Ith_S(s->f_pts[1], i),
+                                      h * NV_Ith_S(s->f_in[0], i), h * NV_Ith_S(s->f_in[1], i)};
+            double *c = s->poly + (size_t)i * NM_ERK_COEFS;
+            for (int j = 0; j < NM_ERK_COEFS; j++) {
+                c[j] = 0.0;
+                for (int l = 0; l < NM_ERK_COEFS; l++)
+                    c[j] += W[j][l] * d[l];
+            }
+        }
+        s->poly_degree = 5;
+    }
+}
+
+/* ERK, after a step to t: y and y' there (and at its start, when the
+ * points start again there), and the step's polynomial. */
+static int erk_keep(nm_stepper *s, double t)
+{
+    int rc;
+    if (s->broken) {
+        double h = 0.0;
+        if ((rc = ERKStepGetLastStep(s->mem, &h)) != ARK_SUCCESS
+            || (rc = ERKStepGetDky(s->mem, t - h, 0, s->y_pts[0])) != ARK_SUCCESS
+            || (rc = ERKStepGetDky(s->mem, t - h, 1, s->f_pts[0])) != ARK_SUCCESS)
+            return rc;
+        s->t_pts[0] = t - h;
+        s->n_pts = 1;
+        s->broken = 0;
+    }
+    if (s->n_pts == NM_ERK_POINTS) { /* the oldest goes: its vectors take the new point */
+        N_Vector y0 = s->y_pts[0], f0 = s->f_pts[0];
+        for (int k = 1; k < NM_ERK_POINTS; k++) {
+            s->t_pts[k - 1] = s->t_pts[k];
+            s->y_pts[k - 1] = s->y_pts[k];
+            s->f_pts[k - 1] = s->f_pts[k];
+        }
+        s->y_pts[NM_ERK_POINTS - 1] = y0;
+        s->f_pts[NM_ERK_POINTS - 1] = f0;
+        s->n_pts--;
+    }
+    int n = s->n_pts;
+    if ((rc = ERKStepGetDky(s->mem, t, 0, s->y_pts[n])) != ARK_SUCCESS
+        || (rc = ERKStepGetDky(s->mem, t, 1, s->f_pts[n])) != ARK_SUCCESS)
+        return rc;
+    s->t_pts[n] = t;
+    s->n_pts = ++n;
+    s->t_poly = s->t_pts[n - 2];
+    s->h_poly = t - s->t_poly;
+    if (n == NM_ERK_POINTS)
+        erk_hermite(s, 0, NM_ERK_POINTS);
+    else
+        erk_first(s);
+    return ARK_SUCCESS;
 }
 
 int nm__stepper_evolve(nm_stepper *s, double tout, N_Vector y, double *tret, int one_step)
 {
+    if (is_erk(s)) {
+        int rc = ERKStepEvolve(s->mem, tout, y, tret, one_step ? ARK_ONE_STEP : ARK_NORMAL);
+        if (rc < 0 || !one_step)
+            return rc;
+        int kept = erk_keep(s, *tret);
+        /* At a stop (a breakpoint, a kink) a derivative may jump: the next
+         * step's polynomial must not reach back across it. */
+        if (rc == ARK_TSTOP_RETURN)
+            s->broken = 1;
+        return kept != ARK_SUCCESS ? kept : rc;
+    }
     if (is_dirk(s))
         return ARKStepEvolve(s->mem, tout, y, tret, one_step ? ARK_ONE_STEP : ARK_NORMAL);
     return CVode(s->mem, tout, y, tret, one_step ? CV_ONE_STEP : CV_NORMAL);
@@ -174,21 +434,35 @@ int nm__stepper_evolve(nm_stepper *s, double tout, N_Vector y, double *tret, int
 
 int nm__stepper_dky(nm_stepper *s, double t, int k, N_Vector dky)
 {
+    if (is_erk(s) && s->n_pts >= 2 && k >= 0) {
+        erk_eval(s, t, k, dky);
+        return ARK_SUCCESS;
+    }
+    if (is_erk(s)) /* no step since the (re)start */
+        return ERKStepGetDky(s->mem, t, k, dky);
     return is_dirk(s) ? ARKStepGetDky(s->mem, t, k, dky) : CVodeGetDky(s->mem, t, k, dky);
 }
 
 int nm__stepper_time(nm_stepper *s, double *t)
 {
+    if (is_erk(s))
+        return ERKStepGetCurrentTime(s->mem, t);
     return is_dirk(s) ? ARKStepGetCurrentTime(s->mem, t) : CVodeGetCurrentTime(s->mem, t);
 }
 
 int nm__stepper_step_size(nm_stepper *s, double *h)
 {
+    if (is_erk(s))
+        return ERKStepGetCurrentStep(s->mem, h);
     return is_dirk(s) ? ARKStepGetCurrentStep(s->mem, h) : CVodeGetCurrentStep(s->mem, h);
 }
 
 int nm__stepper_order(nm_stepper *s, int *q)
 {
+    if (is_erk(s)) {
+        *q = s->n_pts >= 2 ? s->poly_degree : NM_ERK_DEGREE;
+        return ARK_SUCCESS;
+    }
     if (is_dirk(s)) {
         *q = NM_DIRK_DEGREE;
         return ARK_SUCCESS;
@@ -198,11 +472,15 @@ int nm__stepper_order(nm_stepper *s, int *q)
 
 int nm__stepper_err_weights(nm_stepper *s, N_Vector w)
 {
+    if (is_erk(s))
+        return ERKStepGetErrWeights(s->mem, w);
     return is_dirk(s) ? ARKStepGetErrWeights(s->mem, w) : CVodeGetErrWeights(s->mem, w);
 }
 
 int nm__stepper_local_errors(nm_stepper *s, N_Vector e)
 {
+    if (is_erk(s))
+        return ERKStepGetEstLocalErrors(s->mem, e);
     return is_dirk(s) ? ARKStepGetEstLocalErrors(s->mem, e) : CVodeGetEstLocalErrors(s->mem, e);
 }
 
@@ -210,6 +488,13 @@ int nm__stepper_local_errors(nm_stepper *s, N_Vector e)
 static void counts_now(nm_stepper *s, long c[C_COUNT])
 {
     memset(c, 0, C_COUNT * sizeof *c);
+    if (is_erk(s)) { /* no Jacobians, iterations or linear solves */
+        ERKStepGetNumSteps(s->mem, &c[C_STEPS]);
+        ERKStepGetNumRhsEvals(s->mem, &c[C_RHS]);
+        c[C_RHS] += s->inner_rhs;
+        ERKStepGetNumErrTestFails(s->mem, &c[C_ERR]);
+        return;
+    }
     if (is_dirk(s)) {
         long fe = 0;
         ARKStepGetNumSteps(s->mem, &c[C_STEPS]);
@@ -232,6 +517,11 @@ static void counts_now(nm_stepper *s, long c[C_COUNT])
 
 int nm__stepper_restart(nm_stepper *s, double t, N_Vector y)
 {
+    if (is_erk(s)) { /* keeps its step size and counters; the dense output starts again */
+        s->n_pts = 0;
+        s->broken = 1;
+        return ERKStepReset(s->mem, t, y);
+    }
     if (is_dirk(s)) /* keeps its step size and counters */
         return ARKStepReset(s->mem, t, y);
     long c[C_COUNT];

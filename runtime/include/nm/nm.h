@@ -466,13 +466,16 @@ typedef enum nm_jacobian {
 
 /** The time stepper: CVODE's BDF (orders 1-5), or ARKODE's ESDIRK (order
  * 4, L-stable, one step), which restarts at a breakpoint (a noise hold, a
- * step input) at full order and with its step size kept. AUTO (the
+ * step input) at full order and with its step size kept, or ARKODE's
+ * explicit Runge-Kutta (ERK: no Jacobian, no linear algebra; for non-stiff
+ * models only, e.g. reflex loops without fast muscle states). AUTO (the
  * default) takes ESDIRK when a run's breakpoints come closer than 10 ms
- * on average (solver.c), else BDF. */
+ * on average (solver.c), else BDF; it never takes ERK. */
 typedef enum nm_method {
     NM_METHOD_AUTO = 0,
     NM_METHOD_BDF,
-    NM_METHOD_DIRK
+    NM_METHOD_DIRK,
+    NM_METHOD_ERK
 } nm_method;
 
 /** What the last run's solver did, summed over its restarts (at each
@@ -491,7 +494,7 @@ typedef struct nm_stats {
     int sparse;              /* 1: KLU (then colours is the Jacobian's colours) */
     int colours;
     int analytic;            /* 1: the Jacobian from the compiler's derivatives */
-    int method;              /* nm_method: the one the run took (BDF or DIRK) */
+    int method;              /* nm_method: the one the run took (BDF, DIRK or ERK) */
     long taken_back;         /* steps taken back: the past they extrapolated was off */
 } nm_stats;
 
