@@ -1,6 +1,8 @@
 #!/usr/bin/env python3
 """Delays benchmark: nm against JiTCDDE on the same delay equations, at
-matched accuracy, each run checked against a high-accuracy reference.
+matched accuracy, each run checked against a high-accuracy reference; nm
+with two of its steppers, CVODE BDF (what --method auto takes on these
+models) and ARKODE's explicit Runge-Kutta (--method erk).
 
 Models (tools/bench/models/ and models/examples/):
   dde_unit         x' = -x(t - 1), x = 1 for t <= 0, t in [0, 5]  (closed form)
@@ -10,7 +12,7 @@ Models (tools/bench/models/ and models/examples/):
   reflex_stiff     stiff: 1 ms muscle activations, 20 ms reflex delay, 3 N*m
                    pulse on [0.2, 0.3) s, t in [0, 2]
 
-For every model and tolerance each tool is run `--repeats` times, the two
+For every model and tolerance each tool is run `--repeats` times, the
 tools interleaved, and the best wall time kept. nm's time is the whole
 simulator process (start-up, integration, CSV to a pipe), measured from
 Python; JiTCDDE's is its integration loop in this process, after the one-off
@@ -371,11 +373,17 @@ def nm_simulator(exe, m):
     return _SIMS[exe]
 
 
-def run_nm(exe, m, rtol, atol, sample=None):
+NM_METHODS = ("bdf", "erk")  # nm's steppers benchmarked, each a tool of its own
+TOOLS = NM_METHODS + ("jit",)
+TOOL_NAMES = dict(bdf="nm BDF", erk="nm ERK", jit="JiTCDDE")
+
+
+def run_nm(exe, m, rtol, atol, sample=None, method="bdf"):
     """One timed run, in this process as JiTCDDE's: the samples come back as
     a NumPy array (nmc.simulator, rows kept in memory by libnmrt)."""
     from nmc.simulator import SimulationError
     sim = nm_simulator(exe, m)
+    sim.method(method)
     t0 = time.perf_counter()
     try:
         rec = sim.run(t_end=m["t_end"], sample=sample or m["sample"], rtol=rtol, atol=atol)
@@ -386,10 +394,20 @@ def run_nm(exe, m, rtol, atol, sample=None):
     return dt, data, None
 
 
-def nm_counts(exe, m, rtol, atol, shim):
+def nm_counts(exe, m, rtol, atol, shim, method):
+    """Steps and right-hand sides: BDF's by the CVODE shim in a process of
+    its own (as before ERK was added), ERK's from nm's own counters."""
+    if method != "bdf":
+        sim = nm_simulator(exe, m)
+        sim.method(method)
+        sim.run(t_end=m["t_end"], sample=m["sample"], rtol=rtol, atol=atol)
+        st = sim.stats()
+        return dict(steps=st["steps"], rhs=st["rhs"] + st["jac_rhs"], jac=st["jac"],
+                    err_fails=st["err_fails"], conv_fails=st["conv_fails"],
+                    restarts=st["restarts"])
     if shim is None:
         return None
-    p = subprocess.run(nm_cmd(exe, m, rtol, atol), stdout=subprocess.DEVNULL,
+    p = subprocess.run(nm_cmd(exe, m, rtol, atol) + ["--method", "bdf"], stdout=subprocess.DEVNULL,
                        stderr=subprocess.PIPE, text=True, env=dict(os.environ, LD_PRELOAD=str(shim)))
     for line in p.stderr.splitlines():
         if line.startswith("NMSTATS "):
@@ -409,9 +427,10 @@ def spawn_cost(repeats):
     return best
 
 
-def nm_empty_run(exe, m, repeats):
+def nm_empty_run(exe, m, repeats, method):
     """nm's fixed cost per run in process: set-up and one tiny step."""
     sim = nm_simulator(exe, m)
+    sim.method(method)
     best = math.inf
     for _ in range(max(repeats, 3)):
         t0 = time.perf_counter()
@@ -554,26 +573,26 @@ def bench(args):
         exe, build_time = build_nm(m, args.nm_src)
         scales = nm_state_scales(m, args.nm_src)
         jit = Jit(m)
-        empty = nm_empty_run(exe, m, repeats)
+        empty = {meth: nm_empty_run(exe, m, repeats, meth) for meth in NM_METHODS}
         print(f"   reference {ref_time:.1f} s (check {ref_check}), nm build {build_time:.2f} s, "
-              f"JiTCDDE compile {jit.compile_time:.2f} s, nm empty run {empty * 1e3:.2f} ms",
-              flush=True)
-        # Each repeat sweeps every tolerance, both tools side by side (their
-        # order alternating), so a burst of load on the machine spoils one
+              f"JiTCDDE compile {jit.compile_time:.2f} s, nm empty run " +
+              ", ".join(f"{meth} {empty[meth] * 1e3:.2f} ms" for meth in NM_METHODS), flush=True)
+        # Each repeat sweeps every tolerance, the tools side by side (their
+        # order rotating), so a burst of load on the machine spoils one
         # sweep rather than every repeat of one point.
-        runs = [dict(rtol=rtol, atol=rtol * m["atol_scale"], nm=dict(time=math.inf),
-                     jit=dict(time=math.inf)) for rtol in rtols]
+        runs = [dict(rtol=rtol, atol=rtol * m["atol_scale"],
+                     **{tool: dict(time=math.inf) for tool in TOOLS}) for rtol in rtols]
         for rep in range(repeats):
             for row in runs:
                 rtol, atol = row["rtol"], row["atol"]
-                order = ("nm", "jit") if rep % 2 == 0 else ("jit", "nm")
-                for tool in order:
-                    if tool == "nm":
-                        dt, data, err = run_nm(exe, m, rtol, atol)
+                k = rep % len(TOOLS)
+                for tool in TOOLS[k:] + TOOLS[:k]:
+                    if tool in NM_METHODS:
+                        dt, data, err = run_nm(exe, m, rtol, atol, method=tool)
                         if data is not None and rep == 0:
                             if data.shape[0] != len(ts) or np.max(np.abs(data[:, 0] - ts)) > 1e-9:
                                 raise SystemExit(f"{m['key']}: nm's sample times differ")
-                            row["nm"]["err"] = rel_error(data[:, 1:], ref)
+                            row[tool]["err"] = rel_error(data[:, 1:], ref)
                     else:
                         dt, data, err, counts = jit.run(rtol, atol, ts)
                         if data is not None and rep == 0:
@@ -584,32 +603,36 @@ def bench(args):
                         r["failed"] = err
                     r["time"] = min(r["time"], dt)
         for row in runs:
-            row["nm"]["counts"] = nm_counts(exe, m, row["rtol"], row["atol"], shim)
-            print(f"   rtol {row['rtol']:.0e}: nm {fmt_time(row['nm'])} err {fmt_err(row['nm'])} | "
-                  f"JiTCDDE {fmt_time(row['jit'])} err {fmt_err(row['jit'])}", flush=True)
+            for meth in NM_METHODS:
+                row[meth]["counts"] = nm_counts(exe, m, row["rtol"], row["atol"], shim, meth)
+            print(f"   rtol {row['rtol']:.0e}: " + " | ".join(
+                f"{TOOL_NAMES[t]} {fmt_time(row[t])} err {fmt_err(row[t])}" for t in TOOLS),
+                flush=True)
         # Where the time goes, at the middle tolerance: the same runs with 11
         # output samples instead of the full grid.
         diag_rtol = rtols[len(rtols) // 2]
         sparse = m["t_end"] / 10
         ts_sparse = sample_times(m["t_end"], sparse)
-        diag = dict(rtol=diag_rtol, n_sparse=len(ts_sparse), nm_sparse=math.inf,
-                    jit_sparse=math.inf)
+        diag = dict(rtol=diag_rtol, n_sparse=len(ts_sparse),
+                    **{f"{t}_sparse": math.inf for t in TOOLS})
         for _ in range(repeats):
-            diag["nm_sparse"] = min(diag["nm_sparse"],
-                                    run_nm(exe, m, diag_rtol, diag_rtol * m["atol_scale"],
-                                           sparse)[0])
+            for meth in NM_METHODS:
+                diag[f"{meth}_sparse"] = min(
+                    diag[f"{meth}_sparse"], run_nm(exe, m, diag_rtol, diag_rtol * m["atol_scale"],
+                                                   sparse, meth)[0])
             diag["jit_sparse"] = min(diag["jit_sparse"],
                                      jit.run(diag_rtol, diag_rtol * m["atol_scale"], ts_sparse)[0])
         full = next(r for r in runs if r["rtol"] == diag_rtol)
-        diag["nm_full"], diag["jit_full"] = full["nm"]["time"], full["jit"]["time"]
+        for t in TOOLS:
+            diag[f"{t}_full"] = full[t]["time"]
         summary = []
         for target in TARGETS:
             pts = {tool: [(r[tool]["time"], r[tool]["err"]) for r in runs
-                          if "failed" not in r[tool] and "err" in r[tool]] for tool in ("nm", "jit")}
-            pts_net = [(t - empty, e) for t, e in pts["nm"]]
-            a = {tool: time_at(pts[tool], target) for tool in pts}
-            net = time_at(pts_net, target)
-            summary.append(dict(target=target, nm=a["nm"], jit=a["jit"], nm_net=net))
+                          if "failed" not in r[tool] and "err" in r[tool]] for tool in TOOLS}
+            row = dict(target=target, **{tool: time_at(pts[tool], target) for tool in TOOLS})
+            for meth in NM_METHODS:
+                row[f"{meth}_net"] = time_at([(t - empty[meth], e) for t, e in pts[meth]], target)
+            summary.append(row)
         results["models"].append(dict(
             key=m["key"], title=m["title"], ref=m["ref"], ref_check=ref_check,
             ref_check_how=ref_check_how, ref_time=ref_time, build_time=build_time,
@@ -654,15 +677,19 @@ def markdown(res):
     L.append("**Machine.** " + f"{mc['nproc']} CPUs (`nproc`), {mc['cpu']}; {mc['os']}; "
              f"{mc['cc']}.")
     L.append("")
-    L.append(f"**Versions.** nm {mc['nm']} (CVODE BDF from SUNDIALS {mc['sundials']}; model C "
+    L.append(f"**Versions.** nm {mc['nm']} (CVODE BDF and ARKODE ERKStep from SUNDIALS "
+             f"{mc['sundials']}; model C "
              f"at -O2, libnmrt RelWithDebInfo); JiTCDDE {mc['jitcdde']} (jitcxde_common "
              f"{mc['jitcxde_common']}, SymEngine {mc['symengine']}, CHSPy {mc['chspy']}; its C "
              f"at its defaults, -O3 -ffast-math -march=native); Python {mc['python']}, NumPy "
              f"{mc['numpy']}, SciPy {mc['scipy']}.")
     L.append("")
     L.append("**Method.** The same equations, histories, stimuli, output grid and tolerances "
-             "(`rtol`, and `atol = rtol * 1e-3`, SI) for both tools. Each (model, tolerance, "
-             "tool) is run repeatedly with the two tools interleaved; the best wall time is "
+             "(`rtol`, and `atol = rtol * 1e-3`, SI) for every tool. nm runs with two of its "
+             "steppers: `nm BDF` (`--method bdf`, CVODE, what `--method auto` takes on these "
+             "models) and `nm ERK` (`--method erk`, ARKODE's explicit Dormand-Prince 5(4) with "
+             "nm's quintic dense output). Each (model, tolerance, "
+             "tool) is run repeatedly with the tools interleaved; the best wall time is "
              "kept. nm: in this process, through nmc.simulator (ctypes over libnmrt: integration, samples kept in memory, handed back as a NumPy array), "
              "timed from Python; its one-off `nmc build` is listed separately, and so is an "
              "empty run (`t_end` 1e-6), its fixed cost per run. JiTCDDE: its "
@@ -674,9 +701,12 @@ def markdown(res):
              "nm stops at; samples by `get_recent_state`, as `integrate` does); its one-off "
              "`compile_C` is listed separately. Error: max over the output samples of "
              "|y - y_ref|, divided by the peak |y_ref|, per recorded state, maximised over "
-             "the states. Steps: nm's accepted CVODE steps (summed over its restarts at "
+             "the states. Steps: nm BDF's accepted CVODE steps (summed over its restarts at "
              "breakpoints, counted by an LD_PRELOAD shim in a separate, untimed run) and "
-             "right-hand-side evaluations including finite-difference Jacobians; JiTCDDE's "
+             "right-hand-side evaluations including finite-difference Jacobians; nm ERK's "
+             "accepted steps and right-hand sides from its own counters (`sim.stats()`, "
+             "untimed run; 6 a step, and 4 more for the dense output of the first step after "
+             "each restart or stop); JiTCDDE's "
              "accepted / attempted Bogacki-Shampine steps (3 evaluations per attempt, more "
              "when a step spans a delay).")
     L.append("")
@@ -690,27 +720,33 @@ def markdown(res):
     L.append("")
     L.append("### Summary")
     L.append("")
-    L.append("| model | error target | nm fastest | JiTCDDE fastest | ratio (fastest) | "
-             "nm interp. | JiTCDDE interp. | ratio (interp.) | ratio (net) |")
-    L.append("|---|---|---|---|---|---|---|---|---|")
+    L.append("| model | error target | nm BDF fastest | nm ERK fastest | JiTCDDE fastest | "
+             "ratio BDF (fastest) | ratio ERK (fastest) | nm BDF interp. | nm ERK interp. | "
+             "JiTCDDE interp. | ratio BDF (interp.) | ratio ERK (interp.) | ratio BDF (net) | "
+             "ratio ERK (net) |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for md in res["models"]:
         for s in md["summary"]:
-            L.append(f"| {md['key']} | {s['target']:.0e} | {fmt_ms(s['nm'][0])} | "
-                     f"{fmt_ms(s['jit'][0])} | {ratio(s['jit'][0], s['nm'][0])} | "
-                     f"{fmt_ms(s['nm'][1])} | {fmt_ms(s['jit'][1])} | "
-                     f"{ratio(s['jit'][1], s['nm'][1])} | {ratio(s['jit'][1], s['nm_net'][1])} |")
+            L.append(f"| {md['key']} | {s['target']:.0e} | {fmt_ms(s['bdf'][0])} | "
+                     f"{fmt_ms(s['erk'][0])} | {fmt_ms(s['jit'][0])} | "
+                     f"{ratio(s['jit'][0], s['bdf'][0])} | {ratio(s['jit'][0], s['erk'][0])} | "
+                     f"{fmt_ms(s['bdf'][1])} | {fmt_ms(s['erk'][1])} | {fmt_ms(s['jit'][1])} | "
+                     f"{ratio(s['jit'][1], s['bdf'][1])} | {ratio(s['jit'][1], s['erk'][1])} | "
+                     f"{ratio(s['jit'][1], s['bdf_net'][1])} | "
+                     f"{ratio(s['jit'][1], s['erk_net'][1])} |")
     L.append("")
     L.append("### One-off costs and references")
     L.append("")
-    L.append("| model | nm build | JiTCDDE compile | nm empty run | samples | breakpoints | "
-             "nm atol factors | reference | reference check |")
+    L.append("| model | nm build | JiTCDDE compile | nm empty run (BDF, ERK) | samples | "
+             "breakpoints | nm atol factors | reference | reference check |")
     L.append("|---|---|---|---|---|---|---|---|---|")
     for md in res["models"]:
         chk = ("exact" if md["ref_check_how"] == "exact" else
                "-" if md["ref_check"] is None else
                f"{md['ref_check']:.1e} vs {md['ref_check_how']}")
         L.append(f"| {md['key']} | {md['build_time']:.2f} s | {md['compile_time']:.2f} s | "
-                 f"{md['empty'] * 1e3:.2f} ms | {md['n_samples']} every {md['sample'] * 1e3:g} ms "
+                 f"{md['empty']['bdf'] * 1e3:.2f}, {md['empty']['erk'] * 1e3:.2f} ms | "
+                 f"{md['n_samples']} every {md['sample'] * 1e3:g} ms "
                  f"| {md['breakpoints']} | {fmt_scales(md)} | {md['ref']} | {chk} |")
     L.append("")
     L.append("`reference check`: the largest relative difference between the reference and the "
@@ -724,39 +760,45 @@ def markdown(res):
     L.append("")
     L.append("### Where the time goes")
     L.append("")
-    L.append("Best wall times at the middle tolerance: nm's empty run (set-up per run), then "
-             "each tool with 11 output samples (t_end / 10 apart) and with the full output grid "
-             "of the tables below (the difference is the cost of the output: for nm a CVODE "
-             "interpolation, the recorded signals and a row in memory per sample).")
+    L.append("Best wall times at the middle tolerance: each tool with 11 output samples "
+             "(t_end / 10 apart) and with the full output grid of the tables below (the "
+             "difference is the cost of the output: for nm an evaluation of the stepper's "
+             "interpolant, the recorded signals and a row in memory per sample).")
     L.append("")
-    L.append("| model | rtol | nm empty run | nm, 11 samples | nm, full grid | JiTCDDE, 11 samples "
-             "| JiTCDDE, full grid |")
-    L.append("|---|---|---|---|---|---|---|")
+    L.append("| model | rtol | nm BDF, 11 samples | nm BDF, full grid | nm ERK, 11 samples | "
+             "nm ERK, full grid | JiTCDDE, 11 samples | JiTCDDE, full grid |")
+    L.append("|---|---|---|---|---|---|---|---|")
     for md in res["models"]:
         d = md["diag"]
-        L.append(f"| {md['key']} | {d['rtol']:.0e} | {md['empty'] * 1e3:.2f} ms | "
-                 f"{d['nm_sparse'] * 1e3:.2f} ms | {d['nm_full'] * 1e3:.2f} ms | "
-                 f"{d['jit_sparse'] * 1e3:.2f} ms | {d['jit_full'] * 1e3:.2f} ms |")
+        L.append(f"| {md['key']} | {d['rtol']:.0e} | " + " | ".join(
+            f"{d[f'{t}_sparse'] * 1e3:.2f} ms | {d[f'{t}_full'] * 1e3:.2f} ms" for t in TOOLS)
+            + " |")
     for md in res["models"]:
         L.append("")
         L.append(f"### {md['key']}: {md['title']}")
         L.append("")
-        L.append("| rtol | nm time | nm error | nm steps (rhs) | JiTCDDE time | JiTCDDE error | "
-                 "JiTCDDE steps (attempts) | time ratio |")
-        L.append("|---|---|---|---|---|---|---|---|")
+        L.append("| rtol | nm BDF time | nm BDF error | nm BDF steps (rhs) | nm ERK time | "
+                 "nm ERK error | nm ERK steps (rhs) | JiTCDDE time | JiTCDDE error | "
+                 "JiTCDDE steps (attempts) | time ratio BDF | time ratio ERK |")
+        L.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
         for r in md["runs"]:
-            nc, jc = r["nm"].get("counts"), r["jit"].get("counts")
-            ns = f"{nc['steps']} ({nc['rhs']})" if nc else "-"
-            js = f"{jc['steps']} ({jc['attempts']})" if jc else "-"
-            tr = "-" if "failed" in r["nm"] or "failed" in r["jit"] else \
-                f"{r['jit']['time'] / r['nm']['time']:.2f}"
-            L.append(f"| {r['rtol']:.0e} | {fmt_time(r['nm'])} | {fmt_err(r['nm'])} | {ns} | "
-                     f"{fmt_time(r['jit'])} | {fmt_err(r['jit'])} | {js} | {tr} |")
-        fails = [(t, r["rtol"], r[t]["failed"]) for r in md["runs"] for t in ("nm", "jit")
+            cells = []
+            for t in TOOLS:
+                c = r[t].get("counts")
+                if t == "jit":
+                    steps = f"{c['steps']} ({c['attempts']})" if c else "-"
+                else:
+                    steps = f"{c['steps']} ({c['rhs']})" if c else "-"
+                cells.append(f"{fmt_time(r[t])} | {fmt_err(r[t])} | {steps}")
+            ratios = ["-" if "failed" in r[t] or "failed" in r["jit"] else
+                      f"{r['jit']['time'] / r[t]['time']:.2f}" for t in NM_METHODS]
+            L.append(f"| {r['rtol']:.0e} | " + " | ".join(cells) + " | " + " | ".join(ratios)
+                     + " |")
+        fails = [(t, r["rtol"], r[t]["failed"]) for r in md["runs"] for t in TOOLS
                  if "failed" in r[t]]
         for tool, rtol, why in fails:
             L.append("")
-            L.append(f"{'nm' if tool == 'nm' else 'JiTCDDE'} failed at rtol {rtol:.0e}: {why}")
+            L.append(f"{TOOL_NAMES[tool]} failed at rtol {rtol:.0e}: {why}")
     L.append("")
     L.append(END)
     return "\n".join(L)
