@@ -761,6 +761,20 @@ double nm__delays_next_break(const nm_delay_line *L, const nm_model *m, const nm
     return best;
 }
 
+double nm__delays_next_shifted_corner(const nm_delay_line *L, const nm_model *m,
+                                      const nm_eval *ev, double t)
+{
+    double best = HUGE_VAL;
+    if (L == NULL || L->mode != NM_DELAY_EXACT || m->next_break == NULL)
+        return best;
+    for (int k = 0; k < L->n_shift; k++) {
+        double b = m->next_break(ev, t - L->shift[k]) + L->shift[k];
+        if (b > t && b < best)
+            best = b;
+    }
+    return best;
+}
+
 void nm__delays_changed(nm_delay_line *L)
 {
     if (L != NULL)

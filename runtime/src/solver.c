@@ -756,6 +756,18 @@ static nm_status run_alloc(nm_run *r)
 static nm_status next_break(nm_run *r, double t, double *b, int *kink)
 {
     *b = nm__delays_next_break(r->delays, r->model, &r->ev, t, kink);
+    /* The explicit method's error test passes over a jump of the solution's
+     * third or higher derivative in a step, but its quintic dense output,
+     * and so the past, does not (measured on pendulum_reflex at rtol 1e-8:
+     * 3.1e-6 against 1.1e-8 with these stops); BDF's and ESDIRK's shorter
+     * steps there make do without. */
+    if (r->method == NM_METHOD_ERK) {
+        double c = nm__delays_next_shifted_corner(r->delays, r->model, &r->ev, t);
+        if (c < *b && *b - c > 1e-12 * c) { /* (one at b itself: b's restart wins) */
+            *b = c;
+            *kink = 1;
+        }
+    }
     if (r->check.error[0] != '\0')
         return nm__fail(r->sim, NM_ERR_USAGE, "%s", r->check.error);
     if (isnan(*b) || *b <= t)
