@@ -816,7 +816,10 @@ static void print_stats(FILE *f, const nm_stats *s)
             "error-test failures, %ld convergence failures, %ld linear-solver setups, %ld "
             "restarts; %s: %.3g s of the run's %.3g s (%s; %ld steps taken back for their "
             "delayed values)\n", s->steps, s->rhs, s->jac_rhs, s->jac,
-            s->analytic ? "derived" : "by differences", s->err_fails, s->conv_fails, s->setups,
+            s->method == NM_METHOD_ERK ? "none"
+            : s->analytic              ? "derived"
+                                       : "by differences",
+            s->err_fails, s->conv_fails, s->setups,
             s->restarts, linsol, s->t_linear, s->t_run,
             s->method == NM_METHOD_ERK    ? "ARKODE ERK"
             : s->method == NM_METHOD_DIRK ? "ARKODE ESDIRK"

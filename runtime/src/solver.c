@@ -842,7 +842,7 @@ static nm_status advance(nm_run *r, double tout)
     for (long steps = 0; tret < tout; steps++) { /* a signal: the right-hand side fails the step */
         if (steps == NM_MAX_STEPS) { /* CV_NORMAL's limit, one step at a time */
             nm__format(r->cvode_msg, sizeof r->cvode_msg, "At t = %g, mxstep steps taken "
-                       "before reaching tout.", tret);
+                       "before reaching tout", tret);
             return step_check(r, CV_TOO_MUCH_WORK, "Evolve");
         }
         if ((st = solver_status(r, step_check(r, nm__stepper_evolve(r->stepper, tout, r->y, &tret, 1),

@@ -61,6 +61,12 @@
 /* ARKODE's own: cubic, as its default (degree 4 for this table) would
  * evaluate a right-hand side inside the step at every GetDky. */
 #define NM_ERK_DEGREE 3
+/* A stage whose right-hand side is not finite fails ERKStep's step for
+ * good (ARK_UNREC_RHSFUNC_ERR), where CVODE and ARKStep retry it shorter:
+ * nm retries from the last step's end, each time with a quarter of the
+ * step, as many times as CVODE would (its MXNCF). */
+#define NM_ERK_RETRIES 10
+#define NM_ERK_RETRY_SHRINK 0.25
 
 enum { C_STEPS, C_RHS, C_JAC, C_JAC_RHS, C_ERR, C_CONV, C_SETUPS, C_COUNT };
 
@@ -78,6 +84,10 @@ struct nm_stepper {
     int n_pts, broken, poly_degree;
     double t_pts[NM_ERK_POINTS], t_poly, h_poly;
     N_Vector y_pts[NM_ERK_POINTS], f_pts[NM_ERK_POINTS], y_in, f_in[2];
+    /* ERK: the state where the last step ended (or the run restarted), to
+     * retry a step from (NM_ERK_RETRIES) */
+    N_Vector y_acc;
+    double t_acc;
     double *poly;
     nm_rhs_fn f;
     void *user_data;
@@ -154,7 +164,13 @@ nm_stepper *nm__stepper_create(nm_method method, SUNContext ctx, nm_rhs_fn f, do
         s->y_in = N_VClone(y);
         s->f_in[0] = N_VClone(y);
         s->f_in[1] = N_VClone(y);
-        int ok = s->poly != NULL && s->y_in != NULL && s->f_in[0] != NULL && s->f_in[1] != NULL;
+        s->y_acc = N_VClone(y);
+        int ok = s->poly != NULL && s->y_in != NULL && s->f_in[0] != NULL && s->f_in[1] != NULL
+                 && s->y_acc != NULL;
+        if (ok) {
+            N_VScale(1.0, y, s->y_acc);
+            s->t_acc = t0;
+        }
         for (int k = 0; k < NM_ERK_POINTS; k++) {
             s->y_pts[k] = N_VClone(y);
             s->f_pts[k] = N_VClone(y);
@@ -195,10 +211,10 @@ void nm__stepper_free(nm_stepper **s)
         ARKStepFree(&(*s)->mem);
     else
         CVodeFree(&(*s)->mem);
-    N_Vector v[2 * NM_ERK_POINTS + 3] = {(*s)->y_in, (*s)->f_in[0], (*s)->f_in[1]};
+    N_Vector v[2 * NM_ERK_POINTS + 4] = {(*s)->y_in, (*s)->f_in[0], (*s)->f_in[1], (*s)->y_acc};
     for (int k = 0; k < NM_ERK_POINTS; k++) {
-        v[3 + 2 * k] = (*s)->y_pts[k];
-        v[4 + 2 * k] = (*s)->f_pts[k];
+        v[4 + 2 * k] = (*s)->y_pts[k];
+        v[5 + 2 * k] = (*s)->f_pts[k];
     }
     for (size_t k = 0; k < sizeof v / sizeof v[0]; k++)
         if (v[k] != NULL)
@@ -404,6 +420,8 @@ static int erk_keep(nm_stepper *s, double t)
         || (rc = ERKStepGetDky(s->mem, t, 1, s->f_pts[n])) != ARK_SUCCESS)
         return rc;
     s->t_pts[n] = t;
+    N_VScale(1.0, s->y_pts[n], s->y_acc);
+    s->t_acc = t;
     s->n_pts = ++n;
     s->t_poly = s->t_pts[n - 2];
     s->h_poly = t - s->t_poly;
@@ -418,6 +436,14 @@ int nm__stepper_evolve(nm_stepper *s, double tout, N_Vector y, double *tret, int
 {
     if (is_erk(s)) {
         int rc = ERKStepEvolve(s->mem, tout, y, tret, one_step ? ARK_ONE_STEP : ARK_NORMAL);
+        for (int k = 0; one_step && rc == ARK_UNREC_RHSFUNC_ERR && k < NM_ERK_RETRIES; k++) {
+            double h = 0.0;
+            if (ERKStepGetCurrentStep(s->mem, &h) != ARK_SUCCESS
+                || nm__stepper_restart(s, s->t_acc, s->y_acc) != ARK_SUCCESS
+                || ERKStepSetInitStep(s->mem, NM_ERK_RETRY_SHRINK * h) != ARK_SUCCESS)
+                break;
+            rc = ERKStepEvolve(s->mem, tout, y, tret, ARK_ONE_STEP);
+        }
         if (rc < 0 || !one_step)
             return rc;
         int kept = erk_keep(s, *tret);
@@ -520,6 +546,8 @@ int nm__stepper_restart(nm_stepper *s, double t, N_Vector y)
     if (is_erk(s)) { /* keeps its step size and counters; the dense output starts again */
         s->n_pts = 0;
         s->broken = 1;
+        N_VScale(1.0, y, s->y_acc);
+        s->t_acc = t;
         return ERKStepReset(s->mem, t, y);
     }
     if (is_dirk(s)) /* keeps its step size and counters */

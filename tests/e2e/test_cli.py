@@ -19,7 +19,7 @@ HERE = Path(__file__).parent
     (["--experiment", "nope"], None),
     (["--max-step", "0"], "error: --max-step: the longest step must be a time > 0, got 0"),
     (["--max-step", "2 kg"], "error: --max-step: 2 kg is kg (mass), --max-step needs s (time)"),
-    (["--method", "rk4"], "error: --method: expected auto, bdf or dirk, got 'rk4'"),
+    (["--method", "rk4"], "error: --method: expected auto, bdf, dirk or erk, got 'rk4'"),
 ])
 def test_bad_arguments_give_one_line_and_nonzero_exit(sim, args, message):
     r = sim("decay", *args)

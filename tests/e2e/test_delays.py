@@ -86,15 +86,16 @@ def test_unit_dde_error_falls_with_tolerance(models):
     assert errors[2] < errors[0] / 100
 
 
-@pytest.mark.parametrize("method", ["bdf", "dirk"])
+@pytest.mark.parametrize("method", ["bdf", "dirk", "erk"])
 @pytest.mark.parametrize("T, t_end", [(0.01, 3.0), (0.002, 2.0)])
 def test_steps_longer_than_the_delay_keep_the_tolerance(models, T, t_end, method):
     """A delay far shorter than the solution's time scale: the solver steps
     past it, reading the past inside each step from the step before,
     extrapolated. The error stays within a small multiple of rtol (measured
-    0.4-2.6x with BDF, 0.04-0.07x with ESDIRK) at every tolerance, and the
-    steps pass the delay (measured 40-158 steps with BDF, 37-253 with
-    ESDIRK, against 304-1,016 with --max-step T)."""
+    0.4-2.6x with BDF, 0.04-0.07x with ESDIRK, 0.02-0.05x with ERK) at every
+    tolerance, and the steps pass the delay (measured 40-158 steps with BDF,
+    37-253 with ESDIRK, 32-100 with ERK, against 304-1,016 with --max-step
+    T)."""
     for rtol in (1e-5, 1e-7, 1e-9):
         r = run_sim(models["dde_unit"], "--set", f"T={T}", "--t-end", t_end, "--rtol", rtol,
                     "--atol", rtol * 1e-3, "--method", method, "--stats")
@@ -140,10 +141,11 @@ def test_delayed_logistic_matches_reference(models):
     assert rel_error(x, ref(t)[:, 0]) < 1e-6
 
 
-@pytest.mark.parametrize("method", ["bdf", "dirk"])
+@pytest.mark.parametrize("method", ["bdf", "dirk", "erk"])
 def test_pendulum_reflex_with_its_delays_matches_reference(sim, method):
-    """Both steppers, whose steps (BDF: up to 70 ms; ESDIRK: up to 90 ms)
-    pass the 35 ms delay."""
+    """Each stepper, whose steps (BDF: up to 70 ms; ESDIRK: up to 90 ms;
+    ERK, which also stops at the push's edges shifted by the delays: 81
+    steps in all) pass the 35 ms delay."""
     r = sim("pendulum_reflex", "--record", "theta,omega", "--method", method, *TIGHT)
     assert r.code == 0, r.stderr
     t, theta = r.column("t"), r.column("theta")

@@ -68,5 +68,5 @@ def test_esdirk_matches_bdf_on_the_he_muscle():
 
 def test_method_refuses_an_unknown_kind():
     sim = Simulator(PAIR)
-    with pytest.raises(SimulationError, match="method: expected auto, bdf or dirk, got 'rk4'"):
+    with pytest.raises(SimulationError, match="method: expected auto, bdf, dirk or erk, got 'rk4'"):
         sim.method("rk4")
