@@ -1,8 +1,8 @@
 """Run-time benchmark of the time steppers and of steps past the delays:
 each model's run with CVODE's BDF with its step capped at the shortest
 delay (`--max-step T`, how exact delays ran before steps could pass
-them), BDF as it runs now, ARKODE's ESDIRK (`--method dirk`), and what
-`--method auto` takes.
+them), BDF as it runs now, ARKODE's ESDIRK (`--method dirk`), ARKODE's
+explicit Runge-Kutta (`--method erk`), and what `--method auto` takes.
 
 Each (model, way) runs the built simulator as a process, the ways
 interleaved, --repeats times; the median of the solver's own wall time
@@ -35,7 +35,16 @@ CASES = [
     ("stance", "nudge", [], "35ms", 8.0),
 ]
 WAYS = {"BDF capped": ["--method", "bdf"], "BDF": ["--method", "bdf"],
-        "ESDIRK": ["--method", "dirk"], "auto": []}
+        "ESDIRK": ["--method", "dirk"], "ERK": ["--method", "erk"], "auto": []}
+
+
+def attempt(exe, args, out):
+    """run(), or the reason it failed (an explicit method may give up on a
+    stiff model)."""
+    try:
+        return run(exe, args, out)
+    except SystemExit as e:
+        return dict(failed=str(e).splitlines()[-1])
 
 
 def main() -> None:
@@ -52,11 +61,15 @@ def main() -> None:
             runs = {w: [] for w in ways}
             for _ in range(a.repeats):
                 for w, flags in ways.items():
-                    runs[w].append(run(exe, args + flags, out))
+                    runs[w].append(attempt(exe, args + flags, out))
             cells = []
             for w in WAYS:
                 if w not in runs:
                     cells.append("-")
+                    continue
+                failed = [x["failed"] for x in runs[w] if "failed" in x]
+                if failed:
+                    cells.append("failed: " + failed[0].replace("|", "/"))
                     continue
                 r, t = runs[w][0], statistics.median(x["t"] for x in runs[w])
                 taken = f", {r['taken_back']} taken back" if r["taken_back"] else ""
@@ -77,8 +90,8 @@ def main() -> None:
         "relative to each one's peak). All at the default rtol 1e-6, atol 1e-9. `BDF capped`: "
         "`--max-step` at the shortest delay, as exact delays ran before a step could pass them.",
         "",
-        "| model, experiment | shortest delay | BDF capped | BDF | ESDIRK | auto | auto took |",
-        "|---|---|---|---|---|---|---|",
+        "| model, experiment | shortest delay | BDF capped | BDF | ESDIRK | ERK | auto | auto took |",
+        "|---|---|---|---|---|---|---|---|",
         *rows, "", END])
     if a.docs:
         write_section(a.docs, BEGIN, END, text, "Time steppers, and steps past the delays")
