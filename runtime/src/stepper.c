@@ -7,11 +7,13 @@
  * restart at a breakpoint starts it again at order 1 with a tiny step: a
  * noise held 1 ms costs ~20 steps a hold. An ESDIRK method (one step, no
  * history) restarts at full order and keeps its step size through
- * ARKStepReset, at ~5 implicit stages a step. The explicit method (ERKStep:
- * ARKStep's implicit machinery, the Newton iterations and linear solves,
- * is what a non-stiff model does not need) restarts the same way, at a
- * few right-hand sides a step and no Jacobian; on a stiff model its step
- * is bound by stability and it gives up (ARK_TOO_MUCH_WORK). Each call
+ * ARKStepReset, at ~5 implicit stages a step. The explicit method, for
+ * non-stiff models, where Newton iterations and linear solves are pure
+ * overhead, restarts the same way at 6 right-hand sides a step and no
+ * Jacobian; on a stiff model its step is bound by stability (slow, or
+ * ARK_TOO_MUCH_WORK). It is ERKStep rather than ARKStep with only an
+ * explicit part: the same tables without ARKStep's implicit and
+ * mass-matrix bookkeeping at every stage. Each call
  * returns the SUNDIALS function's own flag; nm__stepper_call names that
  * function.
  */
@@ -305,17 +307,18 @@ static void hermite_taylor(int n, const double *tp, const double *y, const doubl
 }
 
 /* The last step's polynomial, in s, from the Hermite polynomial through
- * the points' y and y' (the last step's two ends, or also the one before). */
-static void erk_hermite(nm_stepper *s, int first, int n)
+ * the first n points' y and y' (the last step's two ends, or also the one
+ * before). */
+static void erk_hermite(nm_stepper *s, int n)
 {
     sunindextype len = N_VGetLength(s->y_pts[0]);
     double h = s->h_poly, a[2 * NM_ERK_POINTS], yv[NM_ERK_POINTS], fv[NM_ERK_POINTS];
     for (sunindextype i = 0; i < len; i++) {
         for (int p = 0; p < n; p++) {
-            yv[p] = NV_Ith_S(s->y_pts[first + p], i);
-            fv[p] = NV_Ith_S(s->f_pts[first + p], i);
+            yv[p] = NV_Ith_S(s->y_pts[p], i);
+            fv[p] = NV_Ith_S(s->f_pts[p], i);
         }
-        hermite_taylor(n, s->t_pts + first, yv, fv, s->t_poly, a);
+        hermite_taylor(n, s->t_pts, yv, fv, s->t_poly, a);
         double *c = s->poly + (size_t)i * NM_ERK_COEFS, hk = 1.0;
         for (int j = 0; j < NM_ERK_COEFS; j++, hk *= h)
             c[j] = j < 2 * n ? a[j] * hk : 0.0;
@@ -349,7 +352,7 @@ static void erk_eval(const nm_stepper *s, double t, int k, N_Vector out)
 /*
  * The first step's quintic: y and y' at both ends and y' at s = 1/3 and
  * 2/3, evaluated at the cubic's y there, then once more at the quintic's
- * (the second round makes it exact to the order of the step). W maps (y0,
+ * (the second round takes its error from O(h^5) to O(h^6)). W maps (y0,
  * h y0', y1, h y1', h y'(1/3), h y'(2/3)) to the coefficients in s. A
  * right-hand side that fails keeps the polynomial of the round before.
  */
@@ -363,7 +366,7 @@ static void erk_first(nm_stepper *s)
         {-135, -18, 135, -63.0 / 4, -189.0 / 4, -54},
         {54, 27.0 / 4, -54, 27.0 / 4, 81.0 / 4, 81.0 / 4},
     };
-    erk_hermite(s, 0, 2);
+    erk_hermite(s, 2);
     sunindextype len = N_VGetLength(s->y_in);
     double h = s->h_poly;
     for (int round = 0; round < 2; round++) {
@@ -426,7 +429,7 @@ static int erk_keep(nm_stepper *s, double t)
     s->t_poly = s->t_pts[n - 2];
     s->h_poly = t - s->t_poly;
     if (n == NM_ERK_POINTS)
-        erk_hermite(s, 0, NM_ERK_POINTS);
+        erk_hermite(s, NM_ERK_POINTS);
     else
         erk_first(s);
     return ARK_SUCCESS;
