@@ -65,8 +65,9 @@
 #define NM_ERK_DEGREE 3
 /* A stage whose right-hand side is not finite fails ERKStep's step for
  * good (ARK_UNREC_RHSFUNC_ERR), where CVODE and ARKStep retry it shorter:
- * nm retries from the last step's end, each time with a quarter of the
- * step, as many times as CVODE would (its MXNCF). */
+ * nm retries from the last step's end, each time with the longest step a
+ * quarter of the one that failed (the run's own longest step is put back
+ * after), as many times as CVODE would (its MXNCF). */
 #define NM_ERK_RETRIES 10
 #define NM_ERK_RETRY_SHRINK 0.25
 
@@ -90,6 +91,7 @@ struct nm_stepper {
      * retry a step from (NM_ERK_RETRIES) */
     N_Vector y_acc;
     double t_acc;
+    double h_max; /* the longest step asked for (0: none, ARKODE's way) */
     double *poly;
     nm_rhs_fn f;
     void *user_data;
@@ -267,8 +269,10 @@ int nm__stepper_jac_fn(nm_stepper *s, nm_jac_fn jac)
 
 int nm__stepper_max_step(nm_stepper *s, double h)
 {
-    if (is_erk(s))
+    if (is_erk(s)) {
+        s->h_max = h;
         return ERKStepSetMaxStep(s->mem, h);
+    }
     return is_dirk(s) ? ARKStepSetMaxStep(s->mem, h) : CVodeSetMaxStep(s->mem, h);
 }
 
@@ -439,14 +443,17 @@ int nm__stepper_evolve(nm_stepper *s, double tout, N_Vector y, double *tret, int
 {
     if (is_erk(s)) {
         int rc = ERKStepEvolve(s->mem, tout, y, tret, one_step ? ARK_ONE_STEP : ARK_NORMAL);
-        for (int k = 0; one_step && rc == ARK_UNREC_RHSFUNC_ERR && k < NM_ERK_RETRIES; k++) {
+        int retried = 0;
+        for (; one_step && rc == ARK_UNREC_RHSFUNC_ERR && retried < NM_ERK_RETRIES; retried++) {
             double h = 0.0;
             if (ERKStepGetCurrentStep(s->mem, &h) != ARK_SUCCESS
                 || nm__stepper_restart(s, s->t_acc, s->y_acc) != ARK_SUCCESS
-                || ERKStepSetInitStep(s->mem, NM_ERK_RETRY_SHRINK * h) != ARK_SUCCESS)
+                || ERKStepSetMaxStep(s->mem, NM_ERK_RETRY_SHRINK * h) != ARK_SUCCESS)
                 break;
             rc = ERKStepEvolve(s->mem, tout, y, tret, ARK_ONE_STEP);
         }
+        if (retried > 0 && ERKStepSetMaxStep(s->mem, s->h_max) != ARK_SUCCESS && rc >= 0)
+            rc = ARK_ILL_INPUT;
         if (rc < 0 || !one_step)
             return rc;
         int kept = erk_keep(s, *tret);
