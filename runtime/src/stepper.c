@@ -330,26 +330,27 @@ static void erk_hermite(nm_stepper *s, int n)
     s->poly_degree = 2 * n - 1;
 }
 
-/* The last step's polynomial at s, its k-th derivative in t. */
+/* The last step's polynomial's k-th derivative in t, at t (Horner's rule
+ * in s on the derivative's coefficients: it runs at every sample). */
 static void erk_eval(const nm_stepper *s, double t, int k, N_Vector out)
 {
     sunindextype len = N_VGetLength(out);
-    double x = (t - s->t_poly) / s->h_poly, w[NM_ERK_COEFS] = {0.0};
-    /* w[j]: d^k/dt^k of s^j */
-    for (int j = k; j < NM_ERK_COEFS; j++) {
-        double v = 1.0;
+    const double *poly = s->poly;
+    double *o = N_VGetArrayPointer(out);
+    double x = (t - s->t_poly) / s->h_poly, fall[NM_ERK_COEFS], scale = 1.0;
+    for (int i = 0; i < k; i++)
+        scale /= s->h_poly;
+    for (int j = k; j < NM_ERK_COEFS; j++) { /* j! / (j - k)!, over h^k */
+        fall[j] = scale;
         for (int i = 0; i < k; i++)
-            v *= (double)(j - i) / s->h_poly;
-        for (int i = 0; i < j - k; i++)
-            v *= x;
-        w[j] = v;
+            fall[j] *= j - i;
     }
     for (sunindextype i = 0; i < len; i++) {
-        const double *c = s->poly + (size_t)i * NM_ERK_COEFS;
+        const double *c = poly + (size_t)i * NM_ERK_COEFS;
         double v = 0.0;
-        for (int j = k; j < NM_ERK_COEFS; j++)
-            v += w[j] * c[j];
-        NV_Ith_S(out, i) = v;
+        for (int j = NM_ERK_COEFS - 1; j >= k; j--)
+            v = v * x + fall[j] * c[j];
+        o[i] = v;
     }
 }
 
