@@ -30,12 +30,14 @@ RUNS = {  # model -> argument lists
     "models/examples/pendulum_reflex.nm": [
         [],
         ["--method", "dirk", "--stats"],  # ESDIRK steps past the delay, some taken back
+        ["--method", "erk", "--stats"],  # ERK: its own dense output, stops at shifted corners
         ["linearise", "--format", "json"],
         ["bode", "push", "theta", "--f", "0.1:10:20"],
     ],
     "models/he2001/single_muscle.nm": [
         ["--t-end", "0.5"],
         ["--t-end", "0.5", "--method", "dirk", "--max-step", "4ms"],
+        ["--t-end", "0.5", "--method", "erk", "--stats"],  # ERK: steps taken back
         ["stiffness", "--position", "stretch", "--torque", "force"],
     ],
     # arrays of instances: the runtime's expansion, a delay per element
