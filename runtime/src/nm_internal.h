@@ -287,9 +287,10 @@ typedef struct nm_stim_check {
 
 /* ---------------------------------------------------------- stepper.c */
 
-/* The run's time stepper (CVODE BDF or ARKODE ESDIRK); each call returns
- * the SUNDIALS function's flag, which nm__stepper_call(s, OP) names
- * ("CVode" OP or "ARKStep" OP; "Evolve": CVode or ARKStepEvolve). */
+/* The run's time stepper (CVODE BDF, ARKODE ESDIRK or ARKODE ERK); each
+ * call returns the SUNDIALS function's flag, which nm__stepper_call(s, OP)
+ * names ("CVode" OP, "ARKStep" OP or "ERKStep" OP; "Evolve": CVode,
+ * ARKStepEvolve or ERKStepEvolve). */
 typedef struct nm_stepper nm_stepper;
 /* CVODE's and ARKODE's callback types, which are the same. */
 typedef int (*nm_rhs_fn)(sunrealtype t, N_Vector y, N_Vector ydot, void *data);
@@ -315,7 +316,8 @@ int nm__stepper_evolve(nm_stepper *s, double tout, N_Vector y, double *tret, int
 int nm__stepper_dky(nm_stepper *s, double t, int k, N_Vector dky);
 int nm__stepper_time(nm_stepper *s, double *t);
 int nm__stepper_step_size(nm_stepper *s, double *h);
-/* The degree of the last step's interpolating polynomial (BDF: its order). */
+/* The degree of the last step's interpolating polynomial (BDF: its order;
+ * ERK: its own dense output's). */
 int nm__stepper_order(nm_stepper *s, int *q);
 int nm__stepper_err_weights(nm_stepper *s, N_Vector w);
 int nm__stepper_local_errors(nm_stepper *s, N_Vector e);

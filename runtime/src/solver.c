@@ -1,6 +1,7 @@
 /*
  * nm_sim_run: the time stepper (stepper.c: CVODE's BDF or ARKODE's
- * ESDIRK, Newton with dense LU or KLU; or ARKODE's explicit RK) over the continuity segments between
+ * ESDIRK, Newton with dense LU or KLU; or ARKODE's explicit RK) over the
+ * continuity segments between
  * stimulus breakpoints, sampling by the stepper's own interpolation, exact
  * delays' steps past the shortest delay under control (control_reach), and
  * a one-line diagnosis when the solver gives up. CVODE's names below stand
@@ -759,7 +760,7 @@ static nm_status next_break(nm_run *r, double t, double *b, int *kink)
     /* The explicit method's error test passes over a jump of the solution's
      * third or higher derivative in a step, but its quintic dense output,
      * and so the past, does not (measured on pendulum_reflex at rtol 1e-8:
-     * 3.1e-6 against 1.1e-8 with these stops); BDF's and ESDIRK's shorter
+     * 3.1e-6 against 7.0e-10 with these stops); BDF's and ESDIRK's shorter
      * steps there make do without. */
     if (r->method == NM_METHOD_ERK) {
         double c = nm__delays_next_shifted_corner(r->delays, r->model, &r->ev, t);
