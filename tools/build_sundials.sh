@@ -30,21 +30,34 @@ work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 # Each step's output goes to a log, shown only when the step fails.
 quiet() { "$@" >>"$work/log" 2>&1 || { cat "$work/log" >&2; echo "setup: SUNDIALS build failed" >&2; exit 1; }; }
-# A private apt configuration with the deb-src entry of this machine's
-# Debian release: the system's sources stay as they are.
+# A private apt configuration with a deb-src entry for this machine's
+# Debian release (the system's sources stay as they are): the mirror the
+# system's own debian.sources or sources.list names first, then
+# deb.debian.org.
 codename=$(. /etc/os-release && echo "$VERSION_CODENAME")
-mkdir -p "$work/apt/lists/partial" "$work/src"
-cat > "$work/apt/src.sources" <<EOF
-Types: deb-src
-URIs: http://deb.debian.org/debian
-Suites: $codename
-Components: main
-Signed-By: /usr/share/keyrings/debian-archive-keyring.gpg
-EOF
+mirrors=$( (grep -hs -m1 '^URIs:' /etc/apt/sources.list.d/debian.sources | awk '{print $2}';
+            grep -hs -m1 -E '^deb +(http|https)://' /etc/apt/sources.list | awk '{print $2}';
+            echo http://deb.debian.org/debian) | awk '!seen[$0]++')
 apt_opts=(-o Dir::Etc::sourcelist=/dev/null -o Dir::Etc::sourceparts="$work/apt"
           -o Dir::State::Lists="$work/apt/lists" -o APT::Sandbox::User=root)
-quiet apt-get "${apt_opts[@]}" update
-(cd "$work/src" && quiet apt-get "${apt_opts[@]}" source --download-only "sundials=$version")
+fetched=0
+for mirror in $mirrors; do
+  rm -rf "$work/apt" "$work/src"
+  mkdir -p "$work/apt/lists/partial" "$work/src"
+  printf 'Types: deb-src\nURIs: %s\nSuites: %s\nComponents: main\nSigned-By: %s\n' "$mirror" \
+         "$codename" /usr/share/keyrings/debian-archive-keyring.gpg > "$work/apt/src.sources"
+  if apt-get "${apt_opts[@]}" update >>"$work/log" 2>&1 &&
+     (cd "$work/src" && apt-get "${apt_opts[@]}" source --download-only "sundials=$version") \
+       >>"$work/log" 2>&1; then
+    fetched=1
+    break
+  fi
+done
+if [ "$fetched" != 1 ]; then
+  cat "$work/log" >&2
+  echo "setup: cannot fetch Debian's source of sundials $version (tried: $mirrors)" >&2
+  exit 1
+fi
 # apt has checked the files against the archive's signed index; the .dsc's
 # own signature needs the uploader's key, which Debian does not install.
 quiet dpkg-source --no-check -x "$work"/src/sundials_*.dsc "$work/sundials"
