@@ -32,7 +32,7 @@ if(NM_SANITIZE)
 endif()
 
 # SUNDIALS as tools/build_sundials.sh builds it (tools/setup.sh runs it):
-# Debian's own source at -O2, static; Debian's binaries are unoptimised.
+# Debian's own source at -O3, static; Debian's binaries are unoptimised.
 set(NM_SUNDIALS_PREFIX ${CMAKE_SOURCE_DIR}/.deps/sundials CACHE PATH
     "SUNDIALS 6.4 install with static, position-independent libraries")
 find_package(SUNDIALS 6.4 CONFIG PATHS ${NM_SUNDIALS_PREFIX} NO_DEFAULT_PATH)

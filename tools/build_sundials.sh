@@ -1,16 +1,18 @@
 #!/usr/bin/env bash
-# Build SUNDIALS at -O2 into PREFIX (default .deps/sundials): the source of
+# Build SUNDIALS at -O3 into PREFIX (default .deps/sundials): the source of
 # Debian's own package, the version libsundials-dev has, with Debian's
 # patches, fetched from Debian's archive with apt (signatures checked).
 #
 # Why: Debian 12 builds its SUNDIALS without optimisation (debian/rules sets
 # CMAKE_C_FLAGS=-fcommon, which replaces dpkg-buildflags' -O2, and no build
 # type), and CVODE/ARKODE's vector and dense-matrix loops are most of a
-# simulator's time: the He 2001 muscle's ramp_hold took 108M instructions
-# with Debian's libraries and 60M with these, with the same output to the
-# bit. Only what nm links is built (CVODE, ARKODE, KINSOL, serial vectors,
-# dense and sparse matrices, KLU), static and position-independent, so that
-# simulators and nmc build --shared libraries take it alike.
+# simulator's time: the He 2001 muscle's ramp_hold took 108.5M
+# instructions with Debian's libraries and 64.5M with these at -O2, the same
+# output to the bit; -O3, which vectorises the dense LU's and the vectors'
+# loops, takes another 8 % (stance 15 %), again to the bit. Only what nm
+# links is built (CVODE, ARKODE, KINSOL, serial vectors, dense and sparse
+# matrices, KLU), static and position-independent, so that simulators and
+# nmc build --shared libraries take it alike.
 #
 # Usage: tools/build_sundials.sh [PREFIX]; does nothing when PREFIX already
 # holds this build (its stamp names the version and the flags).
@@ -18,13 +20,13 @@ set -euo pipefail
 repo=$(cd "$(dirname "$0")/.." && pwd)
 prefix=${1:-"$repo/.deps/sundials"}
 version=$(dpkg-query -W -f='${Version}' libsundials-dev)
-flags="-O2 -fcommon"
+flags="-O3 -fcommon"
 stamp="$prefix/.nm-sundials"
 want="sundials $version, CFLAGS $flags, static PIC: cvode arkode kinsol klu"
 if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
   exit 0
 fi
-echo "setup: building SUNDIALS $version at -O2 into $prefix (Debian's is unoptimised)"
+echo "setup: building SUNDIALS $version ($flags) into $prefix (Debian's is unoptimised)"
 
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT

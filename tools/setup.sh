@@ -27,7 +27,7 @@ if [ ${#missing[@]} -gt 0 ]; then
   apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
 fi
 
-# SUNDIALS at -O2 from Debian's source (Debian's binaries are unoptimised).
+# SUNDIALS at -O3 from Debian's source (Debian's binaries are unoptimised).
 bash "$repo/tools/build_sundials.sh"
 
 venv="$repo/.venv"
