@@ -105,12 +105,23 @@ set(nm_sundials_names
   sundials_sunnonlinsolnewton sundials_sunnonlinsolfixedpoint sundials_generic)
 set(nm_static_names klu btf gsl double-conversion)
 set(nm_shared_names amd colamd suitesparseconfig jansson gslcblas)
-set(nm_linked_libs "")
+# SUNDIALS' archives are installed with libnmrt (lib/nm/), so that an
+# installed runtime does not need this tree's .deps: the target names them
+# by their place in each (BUILD_INTERFACE, INSTALL_INTERFACE).
+set(nm_sundials_archives "")
+set(nm_sundials_link "")
+set(nm_sundials_installed "")
+set(nm_sundials_pc "")
 foreach(name ${nm_sundials_names})
   find_library(NM_SUNDIALS_LIB_${name} NAMES lib${name}.a PATHS ${NM_SUNDIALS_PREFIX}/lib
                NO_DEFAULT_PATH REQUIRED)
-  list(APPEND nm_linked_libs ${NM_SUNDIALS_LIB_${name}})
+  list(APPEND nm_sundials_archives ${NM_SUNDIALS_LIB_${name}})
+  list(APPEND nm_sundials_link "$<BUILD_INTERFACE:${NM_SUNDIALS_LIB_${name}}>$<INSTALL_INTERFACE:$<INSTALL_PREFIX>/${CMAKE_INSTALL_LIBDIR}/nm/lib${name}.a>")
+  list(APPEND nm_sundials_installed "\${CMAKE_INSTALL_PREFIX}/${CMAKE_INSTALL_LIBDIR}/nm/lib${name}.a")
+  list(APPEND nm_sundials_pc "\${libdir}/nm/lib${name}.a")
 endforeach()
+install(FILES ${nm_sundials_archives} DESTINATION ${CMAKE_INSTALL_LIBDIR}/nm)
+set(nm_linked_libs "")
 foreach(name ${nm_static_names})
   find_library(NM_LIB_${name} NAMES lib${name}.a REQUIRED)
   list(APPEND nm_linked_libs ${NM_LIB_${name}})
@@ -126,6 +137,7 @@ target_include_directories(nmrt BEFORE PUBLIC $<BUILD_INTERFACE:${NM_SUNDIALS_PR
 find_path(NM_KLU_INCLUDE klu.h PATH_SUFFIXES suitesparse REQUIRED)
 target_include_directories(nmrt PRIVATE ${NM_KLU_INCLUDE})
 target_link_libraries(nmrt PUBLIC
+  ${nm_sundials_link}
   ${nm_linked_libs}
   supc++
   ${CMAKE_DL_LIBS}
@@ -152,13 +164,16 @@ install(FILES ${CMAKE_CURRENT_BINARY_DIR}/nmrtConfig.cmake ${CMAKE_CURRENT_BINAR
 # archives as the target's, then the shared libraries; the sanitizer flags
 # must follow the library when it was built with them.
 string(JOIN " " _nmrt_linked ${nm_linked_libs})
+string(JOIN " " _nmrt_sundials ${nm_sundials_archives})
+string(JOIN " " _nmrt_sundials_installed ${nm_sundials_installed})
+string(JOIN " " _nmrt_sundials_pc ${nm_sundials_pc})
 set(_nmrt_sanitize "")
 if(NM_SANITIZE)
   set(_nmrt_sanitize "-fsanitize=address,undefined ")
 endif()
 set(_nmrt_libs "${_nmrt_linked} -lsupc++ -static-libgcc -pthread -ldl -lm")
 file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/nmrt-link.txt CONTENT
-  "${_nmrt_sanitize}-I${CMAKE_CURRENT_SOURCE_DIR}/include $<TARGET_FILE:nmrt> ${_nmrt_libs}\n")
+  "${_nmrt_sanitize}-I${CMAKE_CURRENT_SOURCE_DIR}/include $<TARGET_FILE:nmrt> ${_nmrt_sundials} ${_nmrt_libs}\n")
 
 # nmrt.pc for pkg-config (relocatable: the prefix is the file's place).
 configure_file(${CMAKE_CURRENT_SOURCE_DIR}/nmrt.pc.in ${CMAKE_CURRENT_BINARY_DIR}/nmrt.pc @ONLY)
@@ -168,6 +183,6 @@ install(FILES ${CMAKE_CURRENT_BINARY_DIR}/nmrt.pc DESTINATION ${CMAKE_INSTALL_LI
 # `cmake --install --prefix P` gets P; `nmc build` looks in <prefix>/share/nm.
 install(CODE "
   file(WRITE \"\$ENV{DESTDIR}\${CMAKE_INSTALL_PREFIX}/share/nm/nmrt-link.txt\"
-       \"${_nmrt_sanitize}-I\${CMAKE_INSTALL_PREFIX}/${CMAKE_INSTALL_INCLUDEDIR} \${CMAKE_INSTALL_PREFIX}/${CMAKE_INSTALL_LIBDIR}/$<TARGET_FILE_NAME:nmrt> ${_nmrt_libs}\\n\")
+       \"${_nmrt_sanitize}-I\${CMAKE_INSTALL_PREFIX}/${CMAKE_INSTALL_INCLUDEDIR} \${CMAKE_INSTALL_PREFIX}/${CMAKE_INSTALL_LIBDIR}/$<TARGET_FILE_NAME:nmrt> ${_nmrt_sundials_installed} ${_nmrt_libs}\\n\")
   message(STATUS \"Installing: \$ENV{DESTDIR}\${CMAKE_INSTALL_PREFIX}/share/nm/nmrt-link.txt\")
 ")
