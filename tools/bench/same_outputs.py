@@ -6,7 +6,7 @@ unchanged. This tool makes that a two-command check:
 
     same_outputs.py run BUILD OUTDIR         # e.g. the baseline tree's build
     same_outputs.py run BUILD2 OUTDIR2       # the changed tree's build
-    same_outputs.py compare OUTDIR OUTDIR2 [--rtol 1e-12]
+    same_outputs.py compare OUTDIR OUTDIR2 [--rtol 1e-12] [--mask-hash]
 
 `run` takes every simulator in BUILD/models/ (an executable regular file),
 asks it `--list` for its experiments and variants, and runs each of them
@@ -28,7 +28,9 @@ the bytes are equal; otherwise it compares the two texts token by token:
 the non-numeric text must be equal and every number pair is compared by
 |a-b| / max(|a|, |b|, tiny); the file is `within` or `BEYOND` the tolerance
 by its largest such difference (NaN equals NaN; a NaN against a number is an
-infinite difference). Files whose text differs apart from the numbers
+infinite difference). With --mask-hash every model hash (sha256:...) is
+replaced by one placeholder on both sides first: a change of the generated C
+changes the hash, so its outputs compare only with the hash masked. Files whose text differs apart from the numbers
 (another header, another line count) are `DIFFERENT`. Exit statuses recorded
 in the manifests must match. The exit status is 0 when every file is within
 the tolerance, 1 otherwise (a file beyond it, different, or missing on one
@@ -47,6 +49,8 @@ import time
 from pathlib import Path
 
 MANIFEST = "manifest.json"
+# A model hash as provenance lines and rows write it (masked by --mask-hash).
+HASH = re.compile(rb"sha256:[0-9a-f]{64}")
 
 
 # ------------------------------------------------------------------ run
@@ -238,6 +242,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
             counts["MISSING"] += 1
             continue
         ba, bb = (da / rel).read_bytes(), (db / rel).read_bytes()
+        if args.mask_hash:
+            ba, bb = HASH.sub(b"sha256:<model hash>", ba), HASH.sub(b"sha256:<model hash>", bb)
         if ba == bb:
             counts["identical"] += 1
             if args.verbose:
@@ -293,6 +299,9 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--tiny", type=float, default=1e-300,
                    help="floor of the denominator max(|a|, |b|, tiny) (default 1e-300)")
     c.add_argument("-v", "--verbose", action="store_true", help="list identical files too")
+    c.add_argument("--mask-hash", action="store_true",
+                   help="compare with every model hash (sha256:...) masked: a change of the "
+                        "generated C changes the hash in every CSV and JSON")
     args = ap.parse_args(argv)
     return cmd_run(args) if args.cmd == "run" else cmd_compare(args)
 
