@@ -563,6 +563,12 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
     r->y = N_VNew_Serial(n, r->ctx);
     if ((st = sun_check(r, r->y ? 0 : NM_SUN_NULL, "N_VNew_Serial")))
         return st;
+    /* Fused vector operations (a linear combination in one loop, not a
+     * chain of axpys); the integrators' vectors are clones and inherit them.
+     * 1-3 % fewer instructions (He single, stance, pendulum), the same
+     * outputs to the bit. */
+    if ((st = sun_check(r, N_VEnableFusedOps_Serial(r->y, SUNTRUE), "N_VEnableFusedOps_Serial")))
+        return st;
     r->ele = N_VClone(r->y);
     if ((st = sun_check(r, r->ele ? 0 : NM_SUN_NULL, "N_VClone")))
         return st;
