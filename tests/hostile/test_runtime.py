@@ -79,6 +79,12 @@ def test_a_name_recorded_twice_is_refused(tmp_path):
     assert not out.exists()
 
 
+# Simulated seconds of the pendulum (1 ms rows, 9e7 of them, under the
+# runtime's 1e8) for a run that is still going when it is stopped: ~13 s
+# of wall time whole, 3,000 s took 0.4 s and could end before the signal.
+LONG_RUN = 90000
+
+
 def wait_for_rows(path, proc, size=4096, timeout=30):
     """Until path holds size bytes (the run streams), or fail."""
     deadline = time.monotonic() + timeout
@@ -104,7 +110,8 @@ def test_a_run_stopped_by_a_signal_keeps_its_rows_and_says_when(model, tmp_path,
     assert signal.getsignal(sig) == before
 
     out = tmp_path / ("run" + suffix)
-    proc = subprocess.Popen([PENDULUM, "--t-end", "3000", "--out", out],
+    # long enough to be running when the signal comes: 3,000 s took 0.4 s
+    proc = subprocess.Popen([PENDULUM, "--t-end", str(LONG_RUN), "--out", out],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     wait_for_rows(out, proc)
     time.sleep(0.3)
@@ -115,7 +122,7 @@ def test_a_run_stopped_by_a_signal_keeps_its_rows_and_says_when(model, tmp_path,
     assert m, err
     assert m[1] == sig.name
     t_stop, rows, t_last = float(m[2]), int(m[3]), float(m[4])
-    assert 0 < t_last <= t_stop < 3000 and rows > 10
+    assert 0 < t_last <= t_stop < LONG_RUN and rows > 10
     if suffix == ".npy":
         d = np.load(out)
         assert d.shape == (rows,)
@@ -135,7 +142,7 @@ def test_a_run_stopped_by_a_signal_keeps_its_rows_and_says_when(model, tmp_path,
 
 def test_a_killed_run_leaves_a_npy_that_loads(tmp_path):
     out = tmp_path / "killed.npy"
-    proc = subprocess.Popen([PENDULUM, "--t-end", "3000", "--out", out],
+    proc = subprocess.Popen([PENDULUM, "--t-end", str(LONG_RUN), "--out", out],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     wait_for_rows(out, proc, size=1 << 20)
     time.sleep(1.2)  # beyond a flush, which rewrites the row count
