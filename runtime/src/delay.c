@@ -209,12 +209,14 @@ static nm_status nesting_order(nm_sim *sim, nm_delay_line *L)
     size_t nd = (size_t)(L->nd > 0 ? L->nd : 1);
     L->inner_first = malloc(nd * sizeof *L->inner_first);
     unsigned char *seen = calloc(nd, 1);
-    int k = 0, bad = L->inner_first == NULL || seen == NULL;
+    if (L->inner_first == NULL || seen == NULL) { /* (inner_first is freed with L) */
+        free(seen);
+        return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    }
+    int k = 0, bad = 0;
     for (int i = 0; i < L->nd && !bad; i++)
         bad = nest(L->model, i, seen, L->inner_first, &k, 0) < 0;
     free(seen);
-    if (L->inner_first == NULL)
-        return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
     return bad ? nm__fail(sim, NM_ERR_SOLVER, "model error: the delays nest in a cycle") : NM_OK;
 }
 

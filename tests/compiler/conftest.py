@@ -1,5 +1,8 @@
 """Helpers shared by the compiler tests."""
+import os
+import subprocess
 import textwrap
+from pathlib import Path
 
 import pytest
 
@@ -17,6 +20,19 @@ def diagnose(source: str, file: str = "m.nm") -> list[str]:
     return []
 
 
+REPO = Path(__file__).resolve().parents[2]
+CC = os.environ.get("CC", "cc")
+
+
+def compile_c(c: str, *flags: str) -> None:
+    """Compile generated C (-c, no link, and flags, e.g. -O2) as models are
+    built; fail on any diagnostic."""
+    proc = subprocess.run([CC, "-std=c99", *flags, "-c", "-Wall", "-Wextra", "-Werror", "-x", "c",
+                           "-", "-o", os.devnull, "-I", str(REPO / "runtime" / "include")],
+                          input=c, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+
+
 @pytest.fixture
 def first_error():
     """The first line of the first diagnostic (file:line:col: error: ...)."""
@@ -29,8 +45,6 @@ def first_error():
 
 # CI runs the property tests on a fixed set of examples (reproducible);
 # elsewhere each run explores new ones.
-import os  # noqa: E402
-
 from hypothesis import settings  # noqa: E402
 
 settings.register_profile("ci", derandomize=True)

@@ -3,9 +3,7 @@
 compiled by the real C compiler with -Wall -Wextra -Werror: a check that
 passes is never followed by a C compiler error or a traceback."""
 import csv
-import os
 import re
-import subprocess
 import tempfile
 from pathlib import Path
 
@@ -16,13 +14,14 @@ from nmc.diagnostics import NmErrors, render
 from nmc.emit_c import emit_c
 from nmc.pipeline import front_end
 
+from conftest import compile_c
+
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLES = sorted((REPO / "models" / "examples").glob("*.nm")) + \
     sorted((REPO / "models" / "he2001").glob("*.nm")) + \
     sorted((REPO / "models" / "pool").glob("*.nm")) + \
     [REPO / "tests" / "e2e" / "models" / "reflex_pool_array.nm"]  # arrays of instances
 SEEDS = [p.read_text() for p in EXAMPLES]
-CC = os.environ.get("CC", "cc")
 
 # Pieces of hostile text for strings: C comment and string syntax, trigraphs,
 # escapes, format directives, non-ASCII; of the controls only those a model
@@ -47,14 +46,6 @@ FRAGMENTS = ["param", "state", "let", "input", "output", "experiment", "variant"
 # compile is 0.1-0.3 s); every accepted model is still emitted.
 COMPILE_CAP = {"mutated": 25, "hostile": 25, "fragments": 5, "text": 5}
 _compiled: dict[str, int] = {}
-
-
-def compile_c(c: str) -> None:
-    """Compile generated C (-c, no link) as models are built; fail on any diagnostic."""
-    proc = subprocess.run([CC, "-std=c99", "-c", "-Wall", "-Wextra", "-Werror", "-x", "c", "-",
-                           "-o", os.devnull, "-I", str(REPO / "runtime" / "include")],
-                          input=c, capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr[-3000:]
 
 
 def compile_or_diagnose(text: str, file: str = "fuzz.nm"):

@@ -2,7 +2,6 @@
 and the generated C compared with a checked-in golden file."""
 import os
 import re
-import subprocess
 import textwrap
 from pathlib import Path
 
@@ -11,6 +10,8 @@ import pytest
 from nmc.dependencies import let_reads
 from nmc.emit_c import emit_c
 from nmc.pipeline import front_end
+
+from conftest import compile_c
 
 REPO = Path(__file__).resolve().parents[2]
 GOLDEN = Path(__file__).parent / "golden"
@@ -122,11 +123,7 @@ def test_signals_some_computes_a_let_only_where_it_is_needed():
     assert some.count("if (need[") == len(names)
     assert "    y[3] = S_z;\n" in some
     assert "static const int signal_let[] = { -1, -1, 0, 1, 2, 3, 4, 5 };\n" in c  # by row
-    proc = subprocess.run([os.environ.get("CC", "cc"), "-std=c99", "-O2", "-c", "-Wall", "-Wextra",
-                           "-Werror", "-x", "c", "-", "-o", os.devnull,
-                           "-I", str(REPO / "runtime" / "include")], input=c, capture_output=True,
-                          text=True)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    compile_c(c, "-O2")
 
 
 def test_whole_powers_are_products_and_other_powers_pow():
@@ -162,11 +159,7 @@ def test_whole_powers_are_products_and_other_powers_pow():
         "pow(S_x, 9.0)", "nm_powi(S_x, 2)", "nm_powi(S_x, -3)", "pow(S_x, 1.5)",
         "pow(S_x, P_q - 1.0)", "nm_powi(S_x, 8)"}
     # warning-free, as models are built (the -2's temporary is gone, not unused)
-    proc = subprocess.run([os.environ.get("CC", "cc"), "-std=c99", "-O2", "-c", "-Wall", "-Wextra",
-                           "-Werror", "-x", "c", "-", "-o", os.devnull,
-                           "-I", str(REPO / "runtime" / "include")], input=c, capture_output=True,
-                          text=True)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    compile_c(c, "-O2")
 
 
 def test_a_newline_inside_parentheses_continues_the_statement():
