@@ -106,6 +106,9 @@ def slice_lets(ir, errors: list) -> None:
         roots = [d.source]
         need, nodes = _needed_lets(roots, by_name, each=d.size > 0)
         d.states, d.inner, d.jumps = _reads(nodes, states, inputs)
+        d.own = sorted(d.states)
+        named = {n.name for n, _ in nodes if isinstance(n, ast.Ref)}
+        d.inputs = [k for k, q in enumerate(ir.inputs) if q.name in named]
         d.lets = sorted(need.items(), key=lambda kv: order[kv[0]])
     # An inner delay that is zero at run time reads the outer one's past
     # state: a delay reads its inner delays' states too (of the same element

@@ -97,6 +97,7 @@ class Emitter:
     def __init__(self, ir: IRModel):
         self.ir = ir
         self.n_hoisted = 0  # reductions computed before a loop (block), named nm_red1, ...
+        self._aliases = None  # delay_alias's table, made on first use
         self.c_names: dict[tuple, str] = {}
         # Distinct names stay distinct ("a.b" and "a_b": P_a_b, P_a_b_2) and
         # never redefine a macro of the included headers.
@@ -356,7 +357,29 @@ class Emitter:
         return {"inner": f"delay{d.index}_inner" if d.inner else "NULL",
                 "inner_stride": f"delay{d.index}_inner_stride" if any(s for _, s in d.inner) else "NULL",
                 "states": f"delay{d.index}_states" if d.states else "no_states",
-                "state_stride": f"delay{d.index}_state_stride" if any(s for _, s in d.states) else "NULL"}
+                "state_stride": f"delay{d.index}_state_stride" if any(s for _, s in d.states) else "NULL",
+                "inputs": f"delay{d.index}_inputs",
+                "own": f"delay{d.index}_own" if d.own else "no_states",
+                "own_stride": f"delay{d.index}_own_stride" if any(s for _, s in d.own) else "NULL"}
+
+    def delay_alias(self, d) -> int:
+        """1 + the index of the first delay of the same quantity and history
+        as scalar delay d, 0 if none (nm_delay_info.alias): the same C, so
+        the same value where the times are equal at run time, which exact
+        delays then look up once."""
+        if self._aliases is None:
+            first, hoisted = {}, self.n_hoisted
+            self._aliases = {}
+            for e in self.ir.delays:
+                if e.size:
+                    continue
+                self.n_hoisted = 0  # (names of hoisted reductions alike in alike code)
+                key = (tuple(self.delay_lets(e, "")), self.expr(e.source),
+                       None if e.history is None else self.expr(e.history))
+                self._aliases[e.index] = first.setdefault(key, e.index)
+            self.n_hoisted = hoisted
+        first = self._aliases.get(d.index, d.index)
+        return first + 1 if first != d.index else 0
 
     def delay_lets(self, d, indent) -> list:
         """The lets a delay's source needs: for a delay of an array, those

@@ -32,6 +32,8 @@ class Delay:
     lets: list = field(default_factory=list)  # (let name, this element only?) x needs, in order
     inner: list = field(default_factory=list)  # (delay, stride) evaluated within x (nesting)
     states: list = field(default_factory=list)  # (state, stride) x reads (inner delays' too)
+    own: list = field(default_factory=list)  # (state, stride) x reads itself (not through a delay)
+    inputs: list = field(default_factory=list)  # the inputs (place in ir.inputs) x reads itself
     jumps: bool = False   # x depends on a stimulus or input without a state in between
     # (i, stride): element k of an array's delay reads state (or delay) i + k * stride
 

@@ -38,6 +38,9 @@
 #define NM_DELAY_MAX_BREAKS 20000
 /* Deepest chain of delays evaluated within one another. */
 #define NM_DELAY_DEPTH 64
+/* Search hints a delay keeps: one per nesting depth (a delay nested in
+ * another is looked up at its own times, further back), the deepest shared. */
+#define NM_DELAY_HINTS 3
 /* CVODE's maximum BDF order + 1 coefficients per state. */
 #define NM_DELAY_NCOEF 6
 
@@ -69,6 +72,16 @@ struct nm_delay_line {
     int n_read;
     int *read_list;             /* n_read: the states some delay reads, ascending */
     int *packed;                /* n: state k's place in read_list, -1 if no delay reads it */
+    /* What a lookup of delay i interpolates, entries look_at[i] to
+     * look_at[i + 1] - 1: state look_state[e] from read_list's look_packed[e]
+     * (the states its quantity reads itself, and those of inner delays that
+     * are 0 at run time, which read the same past). */
+    int *look_at, *look_state, *look_packed;
+    int *alias_of;              /* nd: the delay whose lookup serves delay i (exact) */
+    /* Each delay's last step found at each depth (counted from the first
+     * step kept since the reset: the search starts there, lookups moving
+     * forward in time). */
+    long *hint, dropped;
     /* Exact mode: each delay's last value, at s in segment t_seg, valid
      * while the history is the same (generation): the Newton iterations of
      * a step evaluate the right-hand side again at one time. */
@@ -220,6 +233,89 @@ static nm_status nesting_order(nm_sim *sim, nm_delay_line *L)
     return bad ? nm__fail(sim, NM_ERR_SOLVER, "model error: the delays nest in a cycle") : NM_OK;
 }
 
+/* The states delay i's quantity reads itself (NULL own: its states list,
+ * NULL states: every state), marked in mark with stamp. */
+static int mark_own(const nm_delay_line *L, int i, int *mark, int stamp, int *list, int n)
+{
+    const nm_delay_info *d = &L->model->delays[i];
+    const int *own = d->own != NULL ? d->own : d->states;
+    int m = d->own != NULL ? d->n_own : d->states != NULL ? d->n_states : L->n;
+    for (int r = 0; r < m; r++) {
+        int k = own != NULL ? own[r] : r;
+        if (mark[k] != stamp && L->packed[k] >= 0) {
+            mark[k] = stamp;
+            list[n++] = k;
+        }
+    }
+    return n;
+}
+
+/* Each delay's lookup list (look_*) and alias (exact mode): a delay nested
+ * in delay i with T = 0 reads i's past state, so its own states join i's
+ * (inner_first puts it before i), and so on down. */
+static nm_status lookup_lists(nm_sim *sim, nm_delay_line *L)
+{
+    size_t n = (size_t)(L->n > 0 ? L->n : 1), total = 0;
+    int *mark = malloc(n * sizeof *mark), *list = malloc(n * sizeof *list);
+    int *len = calloc((size_t)L->nd, sizeof *len);
+    int **lists = calloc((size_t)L->nd, sizeof *lists);
+    nm_status st = mark && list && len && lists ? NM_OK : NM_ERR_MEMORY;
+    for (size_t k = 0; k < n && st == NM_OK; k++)
+        mark[k] = -1;
+    for (int o = 0; o < L->nd && st == NM_OK; o++) {
+        int i = L->inner_first[o];
+        const nm_delay_info *d = &L->model->delays[i];
+        int m = mark_own(L, i, mark, i, list, 0);
+        for (int j = 0; j < d->n_inner; j++) {
+            int in = d->inner[j];
+            if (L->T[in] > 0.0)
+                continue;
+            for (int r = 0; r < len[in]; r++)
+                if (mark[lists[in][r]] != i) {
+                    mark[lists[in][r]] = i;
+                    list[m++] = lists[in][r];
+                }
+        }
+        len[i] = m;
+        lists[i] = malloc((size_t)(m > 0 ? m : 1) * sizeof **lists);
+        if (lists[i] == NULL)
+            st = NM_ERR_MEMORY;
+        else
+            memcpy(lists[i], list, (size_t)m * sizeof *list);
+        total += (size_t)m;
+    }
+    if (st == NM_OK) {
+        L->look_state = malloc((total > 0 ? total : 1) * sizeof *L->look_state);
+        L->look_packed = malloc((total > 0 ? total : 1) * sizeof *L->look_packed);
+        if (L->look_state == NULL || L->look_packed == NULL)
+            st = NM_ERR_MEMORY;
+    }
+    for (int i = 0, e = 0; i < L->nd && st == NM_OK; i++) {
+        L->look_at[i] = e;
+        for (int r = 0; r < len[i]; r++, e++) {
+            L->look_state[e] = lists[i][r];
+            L->look_packed[e] = L->packed[lists[i][r]];
+        }
+        L->look_at[i + 1] = e;
+        /* the first delay of i's quantity (the compiler's claim) and every
+         * later one of it before i: the first of them with i's time serves i */
+        int first = L->model->delays[i].alias - 1;
+        L->alias_of[i] = i;
+        for (int j = first >= 0 && first < i ? first : i; j < i; j++)
+            if ((j == first || L->model->delays[j].alias - 1 == first) && L->T[j] == L->T[i]) {
+                L->alias_of[i] = L->alias_of[j];
+                break;
+            }
+    }
+    for (int i = 0; lists != NULL && i < L->nd; i++)
+        free(lists[i]);
+    free(lists);
+    free(len);
+    free(list);
+    free(mark);
+    return st == NM_OK ? NM_OK : nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+}
+
 nm_status nm__delays_create(nm_sim *sim, nm_delay_mode mode, int order, double t_end,
                             nm_delay_line **out)
 {
@@ -249,8 +345,12 @@ nm_status nm__delays_create(nm_sim *sim, nm_delay_mode mode, int order, double t
     L->last_seg = calloc(nd, sizeof *L->last_seg);
     L->last_v = calloc(nd, sizeof *L->last_v);
     L->last_gen = calloc(nd, sizeof *L->last_gen);
+    L->alias_of = calloc(nd, sizeof *L->alias_of);
+    L->hint = calloc(nd * NM_DELAY_HINTS, sizeof *L->hint);
+    L->look_at = calloc(nd + 1, sizeof *L->look_at);
     if (!L->T || !L->hist0 || !L->hist0_state || !L->u || !L->u_stamp || !L->scratch || !L->pert
-        || !L->read_list || !L->packed || !L->last_s || !L->last_seg || !L->last_v || !L->last_gen)
+        || !L->read_list || !L->packed || !L->last_s || !L->last_seg || !L->last_v || !L->last_gen
+        || !L->alias_of || !L->hint || !L->look_at)
         return nm__fail(sim, NM_ERR_MEMORY, "out of memory");
     for (int k = 0; k < L->n; k++)
         L->packed[k] = -1;
@@ -281,6 +381,8 @@ nm_status nm__delays_create(nm_sim *sim, nm_delay_mode mode, int order, double t
     }
     nm_status st = nesting_order(sim, L);
     if (st != NM_OK)
+        return st;
+    if (mode == NM_DELAY_EXACT && (st = lookup_lists(sim, L)) != NM_OK)
         return st;
     if (mode == NM_DELAY_PADE) {
         nm__pade_filter(order, L->a, L->c, &L->d);
@@ -318,6 +420,11 @@ void nm__delays_free(nm_delay_line *L)
     free(L->last_seg);
     free(L->last_v);
     free(L->last_gen);
+    free(L->alias_of);
+    free(L->hint);
+    free(L->look_at);
+    free(L->look_state);
+    free(L->look_packed);
     free(L->u_stamp);
     free(L->u);
     free(L->hist0_state);
@@ -440,6 +547,7 @@ double *nm__delays_new_step(nm_delay_line *L, double t, int q, double t_oldest_n
     while (L->count > 1 && step_time(L, 0) < keep_from && step_time(L, 1) < keep_from) {
         L->head = (L->head + 1) % L->cap;
         L->count--;
+        L->dropped++;
         L->a_head = L->off_step[L->head];
     }
     if (L->count == L->cap && grow(L) < 0)
@@ -465,15 +573,26 @@ const int *nm__delays_read_list(const nm_delay_line *L, int *n_read)
 
 /* Read state j (of read_list) at s from the polynomial of the step in slot
  * (Horner in s - t_j). */
+static inline double horner(const double *c, int q, double dt)
+{
+    /* unrolled by order (the loop's control cost as much as its arithmetic),
+     * in the same order of operations */
+    double v = c[q];
+    switch (q) {
+    case 5: v = v * dt + c[4]; /* fall through */
+    case 4: v = v * dt + c[3]; /* fall through */
+    case 3: v = v * dt + c[2]; /* fall through */
+    case 2: v = v * dt + c[1]; /* fall through */
+    case 1: v = v * dt + c[0]; /* fall through */
+    default: break;
+    }
+    return v;
+}
+
 static double step_value(const nm_delay_line *L, int slot, int j, double s)
 {
     int q = L->q_step[slot];
-    const double *c = L->arena + L->off_step[slot] + (size_t)j * (size_t)(q + 1);
-    double dt = s - L->t_step[slot];
-    double v = c[q];
-    for (int r = q - 1; r >= 0; r--)
-        v = v * dt + c[r];
-    return v;
+    return horner(L->arena + L->off_step[slot] + (size_t)j * (size_t)(q + 1), q, s - L->t_step[slot]);
 }
 
 /* The states delay i reads at s, from the step polynomial that covers s
@@ -481,23 +600,36 @@ static double step_value(const nm_delay_line *L, int slot, int j, double s)
  * as they are. */
 static void interpolate(nm_delay_line *L, int i, double s, double *xs)
 {
-    int lo = 0, hi = L->count - 1;
-    while (lo < hi) { /* first step that ends at or after s */
-        int mid = (lo + hi) / 2;
-        if (step_time(L, mid) < s)
-            lo = mid + 1;
-        else
-            hi = mid;
+    /* The first step that ends at or after s (the last if none does): the
+     * one found last time or the next, else by bisection. */
+    long *hint = &L->hint[(size_t)i * NM_DELAY_HINTS
+                          + (size_t)(L->depth < NM_DELAY_HINTS ? L->depth : NM_DELAY_HINTS - 1)];
+    int last = L->count - 1, lo = (int)(*hint - L->dropped);
+    int found = 0;
+    for (int k = 0; k < 2 && !found; k++, lo++)
+        found = lo >= 0 && lo <= last && (lo == last || step_time(L, lo) >= s)
+                && (lo == 0 || step_time(L, lo - 1) < s);
+    lo--;
+    if (!found) {
+        int hi = last;
+        lo = 0;
+        while (lo < hi) {
+            int mid = (lo + hi) / 2;
+            if (step_time(L, mid) < s)
+                lo = mid + 1;
+            else
+                hi = mid;
+        }
     }
+    *hint = lo + L->dropped;
     int slot = slot_of(L, lo);
     if (s > L->t_step[slot] && s > L->t_extrapolated)
         L->t_extrapolated = s;
-    const nm_delay_info *d = &L->model->delays[i];
-    int m = d->states != NULL ? d->n_states : L->n;
-    for (int r = 0; r < m; r++) {
-        int k = d->states != NULL ? d->states[r] : r;
-        xs[k] = step_value(L, slot, L->packed[k], s);
-    }
+    int q = L->q_step[slot];
+    const double *c = L->arena + L->off_step[slot];
+    double dt = s - L->t_step[slot];
+    for (int e = L->look_at[i]; e < L->look_at[i + 1]; e++)
+        xs[L->look_state[e]] = horner(c + (size_t)L->look_packed[e] * (size_t)(q + 1), q, dt);
 }
 
 double nm__delays_drop_last(nm_delay_line *L)
@@ -543,6 +675,7 @@ void nm__delays_start(nm_delay_line *L, const nm_eval *ev, const double *x0, dou
     L->error[0] = '\0';
     L->count = 0;
     L->head = 0;
+    L->dropped = 0;
     L->t_extrapolated = -HUGE_VAL;
     L->gen++;
     if (L->mode == NM_DELAY_EXACT) {
@@ -633,6 +766,7 @@ double nm_delayed(const nm_eval *ev, int i, double t, const double *x)
             return L->model->delay_history(ev, i, s);
         return history_at_zero(L, ev, i, x);
     }
+    i = L->alias_of[i];
     if (L->last_gen[i] == L->gen && L->last_s[i] == s && L->last_seg[i] == ev->t_seg)
         return L->last_v[i];
     if (L->depth >= NM_DELAY_DEPTH) {

@@ -89,6 +89,22 @@ void nm__model_free(const nm_model *model, void *owned)
     free(e);
 }
 
+/* Element k's list of an array's delay (its indices + k * stride, each in
+ * [0, limit)) at *at, which moves past it; 0 if an index falls outside. */
+static int element_list(int **at, const int **out, const int *rows, const int *stride, int n,
+                        int k, int limit)
+{
+    int *list = *at;
+    for (int j = 0; j < n; j++) {
+        list[j] = rows[j] + k * (stride ? stride[j] : 0);
+        if (list[j] < 0 || list[j] >= limit)
+            return 0;
+    }
+    *out = list;
+    *at = list + n;
+    return 1;
+}
+
 const nm_model *nm__model_expand(const nm_model *m, void **owned)
 {
     *owned = NULL;
@@ -107,7 +123,7 @@ const nm_model *nm__model_expand(const nm_model *m, void **owned)
     for (int i = 0; i < m->n_delay_row; i++)
         if (m->delays[i].count > 0)
             nlists += (size_t)m->delays[i].count *
-                      (size_t)(m->delays[i].n_inner + m->delays[i].n_states);
+                      (size_t)(m->delays[i].n_inner + m->delays[i].n_states + m->delays[i].n_own);
     e->params = calloc(m->n_param > 0 ? (size_t)m->n_param : 1, sizeof *e->params);
     e->signals = calloc(m->n_signal > 0 ? (size_t)m->n_signal : 1, sizeof *e->signals);
     e->delays = calloc(m->n_delay > 0 ? (size_t)m->n_delay : 1, sizeof *e->delays);
@@ -167,26 +183,20 @@ const nm_model *nm__model_expand(const nm_model *m, void **owned)
             e->delays[n] = *r;
             e->delays[n].inner_stride = NULL;
             e->delays[n].state_stride = NULL;
+            e->delays[n].own_stride = NULL;
             if (r->count == 0)
                 continue;
-            if (r->n_inner > 0) {
-                for (int j = 0; j < r->n_inner; j++) {
-                    list[j] = r->inner[j] + k * (r->inner_stride ? r->inner_stride[j] : 0);
-                    if (list[j] < 0 || list[j] >= m->n_delay)
-                        goto bad;
-                }
-                e->delays[n].inner = list;
-                list += r->n_inner;
-            }
-            if (r->n_states > 0 && r->states != NULL) {
-                for (int j = 0; j < r->n_states; j++) {
-                    list[j] = r->states[j] + k * (r->state_stride ? r->state_stride[j] : 0);
-                    if (list[j] < 0 || list[j] >= m->n_state)
-                        goto bad;
-                }
-                e->delays[n].states = list;
-                list += r->n_states;
-            }
+            e->delays[n].alias = 0;
+            if ((r->n_inner > 0
+                 && !element_list(&list, &e->delays[n].inner, r->inner, r->inner_stride, r->n_inner,
+                                  k, m->n_delay))
+                || (r->states != NULL
+                    && !element_list(&list, &e->delays[n].states, r->states, r->state_stride,
+                                     r->n_states, k, m->n_state))
+                || (r->own != NULL
+                    && !element_list(&list, &e->delays[n].own, r->own, r->own_stride, r->n_own, k,
+                                     m->n_state)))
+                goto bad;
         }
     }
     if (n != m->n_delay)

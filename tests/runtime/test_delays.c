@@ -12,7 +12,8 @@ static const nm_param_info line_params[] = {
     {"T", "s", {0, 0, 1, 0, 0, 0, 0}, 0.0, HUGE_VAL, "", "line.nm:2", 0, 0, 0, 0, 0, NULL, 0},
 };
 static const nm_signal_info line_signals[] = {{"x", "1", NM_SIGNAL_STATE, "line.nm:3", 0, 0, 0, 0, 0, NULL, 0}};
-static const nm_delay_info line_delays[] = {{"delay(x, T)", "line.nm:4", 0, 0, NULL, 1.0, 0, 0, NULL, 0, NULL, NULL}};
+static const nm_delay_info line_delays[] = {
+    {"delay(x, T)", "line.nm:4", 0, 0, NULL, 1.0, 0, 0, NULL, 0, NULL, NULL, 0, NULL, NULL, 0}};
 
 static void line_defaults(double *p, const unsigned char *given)
 {
@@ -214,6 +215,105 @@ static void pade_filter_starts_at_rest(void **state)
     nm_sim_destroy(sim);
 }
 
+/* Three delays of one quantity, x[1] (reading x[0] too: its list, as an
+ * inner delay's states would be, holds both): by T = p[0], p[0] and p[1].
+ * The second names the first as its alias. */
+static const nm_param_info twin_params[] = {
+    {"T", "s", {0, 0, 1, 0, 0, 0, 0}, 0.0, HUGE_VAL, "", "twin.nm:2", 0, 0, 0, 0, 0, NULL, 0},
+    {"T2", "s", {0, 0, 1, 0, 0, 0, 0}, 0.0, HUGE_VAL, "", "twin.nm:3", 0, 0, 0, 0, 0, NULL, 0},
+};
+static const nm_signal_info twin_signals[] = {
+    {"a", "1", NM_SIGNAL_STATE, "twin.nm:4", 0, 0, 0, 0, 0, NULL, 0},
+    {"b", "1", NM_SIGNAL_STATE, "twin.nm:5", 0, 0, 0, 0, 0, NULL, 0},
+};
+static const int twin_states[] = {0, 1}, twin_own[] = {1};
+static const nm_delay_info twin_delays[] = {
+    {"delay(b, T)", "twin.nm:6", 0, 0, NULL, 1.0, 0, 2, twin_states, 0, NULL, NULL, 1, twin_own, NULL, 0},
+    {"delay(b, T)", "twin.nm:7", 0, 0, NULL, 1.0, 0, 2, twin_states, 0, NULL, NULL, 1, twin_own, NULL, 1},
+    {"delay(b, T2)", "twin.nm:8", 0, 0, NULL, 1.0, 0, 2, twin_states, 0, NULL, NULL, 1, twin_own, NULL, 1},
+};
+static int twin_calls;
+static double twin_seen_a; /* x[0] as the last source saw it */
+
+static void twin_defaults(double *p, const unsigned char *given)
+{
+    if (!given[0])
+        p[0] = 0.1;
+    if (!given[1])
+        p[1] = 0.1;
+}
+
+static void twin_times(const double *p, double *T)
+{
+    T[0] = T[1] = p[0];
+    T[2] = p[1];
+}
+
+static double twin_source(const nm_eval *ev, int i, double t, const double *x)
+{
+    (void)ev;
+    (void)i;
+    (void)t;
+    twin_calls++;
+    twin_seen_a = x[0];
+    return x[1];
+}
+
+static const nm_model twin_model = {
+    .abi = NM_ABI_VERSION,
+    .name = "twin", .n_state = 2, .n_param = 2, .n_signal = 2,
+    .params = twin_params, .signals = twin_signals, .param_defaults = twin_defaults,
+    .n_delay = 3, .delays = twin_delays, .delay_times = twin_times,
+    .delay_source = twin_source,
+};
+
+/* Each of delay 0, 1, 2 at time t, and how many sources that took. */
+static int twin_lookups(nm_eval *ev, double t, double *v)
+{
+    double now[2] = {0.0, 0.0};
+    twin_calls = 0;
+    for (int i = 0; i < 3; i++)
+        v[i] = nm_delayed(ev, i, t, now);
+    return twin_calls;
+}
+
+/* A delay whose alias has its time is that one's value, its source
+ * evaluated once; where the times differ (T2 set apart) both are looked up,
+ * each right. Only the states a quantity reads itself are interpolated. */
+static void an_alias_of_the_same_time_is_looked_up_once(void **state)
+{
+    (void)state;
+    for (int apart = 0; apart <= 1; apart++) {
+        nm_sim *sim = nm_sim_create(&twin_model);
+        if (apart)
+            assert_int_equal(nm_sim_set(sim, "T2", 0.2), NM_OK);
+        nm_delay_line *L = make_line(sim, NM_DELAY_EXACT, 0);
+        double x0[2] = {5.0, 0.0}, prev = 0.0;
+        nm_eval ev = {.p = sim->p, .experiment = -1, .delays = L};
+        nm__delays_start(L, &ev, x0, NULL);
+        for (int k = 1; k <= 50; k++) { /* b(t) = 3 t - 1 in 10 ms steps */
+            double t = 0.01 * k;
+            double *c = nm__delays_new_step(L, t, 1, prev);
+            assert_non_null(c);
+            c[0] = 5.0; /* a: constant */
+            c[1] = 0.0;
+            c[2] = 3.0 * t - 1.0;
+            c[3] = 3.0;
+            prev = t;
+        }
+        double v[3];
+        assert_int_equal(twin_lookups(&ev, 0.45, v), apart ? 2 : 1);
+        assert_near(v[0], 3.0 * 0.35 - 1.0, 1e-14);
+        assert_near(v[1], v[0], 0.0);
+        assert_near(v[2], 3.0 * (apart ? 0.25 : 0.35) - 1.0, 1e-14);
+        assert_near(twin_seen_a, 0.0, 0.0); /* a (5) not interpolated: not its own */
+        /* again at the same time: the cached values, no source */
+        assert_int_equal(twin_lookups(&ev, 0.45, v), 0);
+        nm__delays_free(L);
+        nm_sim_destroy(sim);
+    }
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -223,6 +323,7 @@ int main(void)
         cmocka_unit_test(a_delay_follows_its_quantity_only_when_its_value_is_it),
         cmocka_unit_test(zero_delay_is_the_current_value),
         cmocka_unit_test(pade_filter_starts_at_rest),
+        cmocka_unit_test(an_alias_of_the_same_time_is_looked_up_once),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -28,9 +28,11 @@ the bytes are equal; otherwise it compares the two texts token by token:
 the non-numeric text must be equal and every number pair is compared by
 |a-b| / max(|a|, |b|, tiny); the file is `within` or `BEYOND` the tolerance
 by its largest such difference (NaN equals NaN; a NaN against a number is an
-infinite difference). With --mask-hash every model hash (sha256:...) is
-replaced by one placeholder on both sides first: a change of the generated C
-changes the hash, so its outputs compare only with the hash masked. Files whose text differs apart from the numbers
+infinite difference). With --mask-hash every model hash (sha256:...) and
+the nm versions of the provenance (`# nm X.Y.Z,`, `"nm": "X.Y.Z"`) are replaced by one
+placeholder on both sides first: a change of the generated C changes the
+hash (and of its layout, the version), so its outputs compare only with
+them masked. Files whose text differs apart from the numbers
 (another header, another line count) are `DIFFERENT`. Exit statuses recorded
 in the manifests must match. The exit status is 0 when every file is within
 the tolerance, 1 otherwise (a file beyond it, different, or missing on one
@@ -51,6 +53,7 @@ from pathlib import Path
 MANIFEST = "manifest.json"
 # A model hash as provenance lines and rows write it (masked by --mask-hash).
 HASH = re.compile(rb"sha256:[0-9a-f]{64}")
+VERSION = re.compile(rb'(# nm |"nm": "|"runtime": ")[0-9]+\.[0-9]+\.[0-9]+')
 
 
 # ------------------------------------------------------------------ run
@@ -243,7 +246,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
             continue
         ba, bb = (da / rel).read_bytes(), (db / rel).read_bytes()
         if args.mask_hash:
-            ba, bb = HASH.sub(b"sha256:<model hash>", ba), HASH.sub(b"sha256:<model hash>", bb)
+            ba, bb = (VERSION.sub(rb"\1<version>", HASH.sub(b"sha256:<model hash>", x))
+                      for x in (ba, bb))
         if ba == bb:
             counts["identical"] += 1
             if args.verbose:
@@ -300,8 +304,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="floor of the denominator max(|a|, |b|, tiny) (default 1e-300)")
     c.add_argument("-v", "--verbose", action="store_true", help="list identical files too")
     c.add_argument("--mask-hash", action="store_true",
-                   help="compare with every model hash (sha256:...) masked: a change of the "
-                        "generated C changes the hash in every CSV and JSON")
+                   help="compare with every model hash (sha256:...) and provenance row's nm "
+                        "version masked: a change of the generated C changes the hash in "
+                        "every CSV and JSON")
     args = ap.parse_args(argv)
     return cmd_run(args) if args.cmd == "run" else cmd_compare(args)
 

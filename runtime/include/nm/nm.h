@@ -197,6 +197,16 @@ typedef struct nm_delay_info {
     int count;
     const int *inner_stride;
     const int *state_stride;
+    /* The states x reads itself, not through an inner delay (element k:
+     * own[j] + k * own_stride[j]): exact delays interpolate these, and an
+     * inner delay's only where its T is 0 at run time. */
+    int n_own;
+    const int *own;
+    const int *own_stride;
+    /* 1 + the index of the first delay of the same x and history, 0 if
+     * none (arrays: 0): where their T are equal at run time, exact delays
+     * look one value up for both. */
+    int alias;
 } nm_delay_info;
 
 /** The states one state's derivative reads, as the compiler found them (the
@@ -218,7 +228,7 @@ typedef struct nm_lcm_field {
 /** The layout of nm_model (and of the generated code that fills it): a model
  * is run only by a runtime of the same version. Raised with any change to
  * nm_model or to what generated code may call. */
-#define NM_ABI_VERSION 11
+#define NM_ABI_VERSION 12
 
 /** The model, filled in by generated code. Signals: states, inputs, lets, outputs. */
 typedef struct nm_model {
