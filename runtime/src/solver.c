@@ -33,6 +33,8 @@
 #define NM_AUTO_MIN 20
 /* The extrapolated past's error allowed, in CVODE's weighted norm. */
 #define NM_EXTRAPOLATION_TOL 0.5
+/* Derivatives kept of a step for the delays: CVODE's BDF order 5, + 1. */
+#define NM_DKY 6
 
 /* Passed to sun_check for a constructor that returned NULL. */
 #define NM_SUN_NULL INT_MIN
@@ -56,7 +58,8 @@ typedef struct nm_run {
     nm_method method;          /* the stepper chosen for this run (choose_method) */
     /* SUNDIALS objects, created in this order and freed in reverse. */
     SUNContext ctx;
-    N_Vector y, ele, ewt, dky;
+    N_Vector y, ele, ewt;
+    N_Vector *dky;              /* derivatives 0..5 at a step's end, for the delays */
     N_Vector y_last, y_prev;   /* exact delays: the state at the last stored step's end, and
                                   at the one before's (have_prev: set) */
     int have_prev;
@@ -575,8 +578,8 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
     r->ewt = N_VClone(r->y);
     if ((st = sun_check(r, r->ewt ? 0 : NM_SUN_NULL, "N_VClone")))
         return st;
-    r->dky = N_VClone(r->y);
-    if ((st = sun_check(r, r->dky ? 0 : NM_SUN_NULL, "N_VClone")))
+    r->dky = N_VCloneVectorArray(NM_DKY, r->y);
+    if ((st = sun_check(r, r->dky ? 0 : NM_SUN_NULL, "N_VCloneVectorArray")))
         return st;
     r->y_last = N_VClone(r->y);
     r->y_prev = N_VClone(r->y);
@@ -706,7 +709,7 @@ static void run_free(nm_run *r)
     nm__derived_close(&r->derived);
     nm__pade_jacobian_free(r->pade_jac);
     if (r->dky != NULL)
-        N_VDestroy(r->dky);
+        N_VDestroyVectorArray(r->dky, NM_DKY);
     if (r->y_last != NULL)
         N_VDestroy(r->y_last);
     if (r->y_prev != NULL)
@@ -796,22 +799,27 @@ static nm_status record_step(nm_run *r, double t)
     nm_status st;
     if ((st = step_check(r, nm__stepper_order(r->stepper, &q), "GetLastOrder")))
         return st;
-    if (q > 5) /* the delay line keeps at most 6 coefficients */
-        q = 5;
+    if (q > NM_DKY - 1) /* the delay line keeps at most 6 coefficients */
+        q = NM_DKY - 1;
     double *c = nm__delays_new_step(r->delays, t, q, r->t_step_prev);
     if (c == NULL)
         return nm__fail(r->sim, NM_ERR_MEMORY, "out of memory for the delay history");
     int n_read = 0;
     const int *list = nm__delays_read_list(r->delays, &n_read);
-    const double *d = N_VGetArrayPointer(r->dky);
-    double fact = 1.0;
+    const double *d[NM_DKY];
+    double fact[NM_DKY];
     for (int k = 0; k <= q; k++) {
-        if (k > 0)
-            fact *= k;
-        if ((st = step_check(r, nm__stepper_dky(r->stepper, t, k, r->dky), "GetDky")))
+        fact[k] = k > 0 ? fact[k - 1] * k : 1.0;
+        if ((st = step_check(r, nm__stepper_dky(r->stepper, t, k, r->dky[k]), "GetDky")))
             return st;
-        for (int j = 0; j < n_read; j++)
-            c[(size_t)j * (size_t)(q + 1) + (size_t)k] = d[list[j]] / fact;
+        d[k] = N_VGetArrayPointer(r->dky[k]);
+    }
+    /* the block in one pass, each state's q + 1 coefficients together (a
+     * pass per derivative touched all of a large pool's block q + 1 times) */
+    for (int j = 0; j < n_read; j++) {
+        double *cj = c + (size_t)j * (size_t)(q + 1);
+        for (int k = 0; k <= q; k++)
+            cj[k] = d[k][list[j]] / fact[k];
     }
     /* The state where the step before ended, for take_back. */
     N_Vector keep = r->y_prev;
