@@ -93,6 +93,7 @@ struct nm_stepper {
     double t_acc;
     double h_max; /* the longest step asked for (0: none, ARKODE's way) */
     double *poly;
+    double *work; /* ERK: erk_hermite's divided differences and Newton form */
     nm_rhs_fn f;
     void *user_data;
     long inner_rhs;
@@ -165,11 +166,12 @@ nm_stepper *nm__stepper_create(nm_method method, SUNContext ctx, nm_rhs_fn f, do
         size_t n = (size_t)N_VGetLength(y);
         s->mem = ERKStepCreate(f, t0, y, ctx);
         s->poly = malloc((n > 0 ? n : 1) * NM_ERK_COEFS * sizeof *s->poly);
+        s->work = malloc((n > 0 ? n : 1) * 4 * NM_ERK_POINTS * sizeof *s->work);
         s->y_in = N_VClone(y);
         s->f_in[0] = N_VClone(y);
         s->f_in[1] = N_VClone(y);
         s->y_acc = N_VClone(y);
-        int ok = s->poly != NULL && s->y_in != NULL && s->f_in[0] != NULL && s->f_in[1] != NULL
+        int ok = s->poly != NULL && s->work != NULL && s->y_in != NULL && s->f_in[0] != NULL && s->f_in[1] != NULL
                  && s->y_acc != NULL;
         if (ok) {
             N_VScale(1.0, y, s->y_acc);
@@ -224,6 +226,7 @@ void nm__stepper_free(nm_stepper **s)
         if (v[k] != NULL)
             N_VDestroy(v[k]);
     free((*s)->poly);
+    free((*s)->work);
     free(*s);
     *s = NULL;
 }
@@ -284,50 +287,56 @@ int nm__stepper_stop_time(nm_stepper *s, double t)
 }
 
 /*
- * The Taylor coefficients at t of the Hermite polynomial through y and y'
- * at the n points tp (degree 2n - 1): divided differences on the doubled
- * nodes, then the Newton form in powers of (x - t) by Horner's rule.
- */
-static void hermite_taylor(int n, const double *tp, const double *y, const double *f, double t,
-                           double *a)
-{
-    int m = 2 * n;
-    double z[2 * NM_ERK_POINTS], c[2 * NM_ERK_POINTS];
-    for (int j = 0; j < m; j++) {
-        z[j] = tp[j / 2];
-        c[j] = y[j / 2];
-    }
-    for (int k = 1; k < m; k++)
-        for (int j = m - 1; j >= k; j--)
-            c[j] = k == 1 && j % 2 == 1 ? f[j / 2] : (c[j] - c[j - 1]) / (z[j] - z[j - k]);
-    memset(a, 0, (size_t)m * sizeof *a);
-    a[0] = c[m - 1];
-    for (int i = m - 2; i >= 0; i--) {
-        double d = t - z[i];
-        for (int j = m - 1 - i; j >= 1; j--)
-            a[j] = a[j - 1] + d * a[j];
-        a[0] = d * a[0] + c[i];
-    }
-}
-
-/* The last step's polynomial, in s, from the Hermite polynomial through
+ * The last step's polynomial, in s, from the Hermite polynomial through
  * the first n points' y and y' (the last step's two ends, or also the one
- * before). */
+ * before): for each state, divided differences on the doubled nodes, then
+ * the Newton form in powers of (x - t_poly) by Horner's rule, scaled by
+ * h^j. Each operation runs over all states at once (the nodes are the
+ * same for all), in the same order for each state as one state at a time.
+ */
 static void erk_hermite(nm_stepper *s, int n)
 {
-    sunindextype len = N_VGetLength(s->y_pts[0]);
-    double h = s->h_poly, a[2 * NM_ERK_POINTS], yv[NM_ERK_POINTS], fv[NM_ERK_POINTS];
-    for (sunindextype i = 0; i < len; i++) {
-        for (int p = 0; p < n; p++) {
-            yv[p] = NV_Ith_S(s->y_pts[p], i);
-            fv[p] = NV_Ith_S(s->f_pts[p], i);
-        }
-        hermite_taylor(n, s->t_pts, yv, fv, s->t_poly, a);
-        double *c = s->poly + (size_t)i * NM_ERK_COEFS, hk = 1.0;
-        for (int j = 0; j < NM_ERK_COEFS; j++, hk *= h)
-            c[j] = j < 2 * n ? a[j] * hk : 0.0;
+    size_t len = (size_t)N_VGetLength(s->y_pts[0]);
+    int m = 2 * n;
+    double z[2 * NM_ERK_POINTS];
+    double *c = s->work, *a = s->work + (size_t)m * len; /* row j: state i at j * len + i */
+    for (int j = 0; j < m; j++) {
+        z[j] = s->t_pts[j / 2];
+        memcpy(c + (size_t)j * len, N_VGetArrayPointer(s->y_pts[j / 2]), len * sizeof *c);
     }
-    s->poly_degree = 2 * n - 1;
+    for (int k = 1; k < m; k++)
+        for (int j = m - 1; j >= k; j--) {
+            double *cj = c + (size_t)j * len;
+            const double *prev = cj - len;
+            if (k == 1 && j % 2 == 1) {
+                memcpy(cj, N_VGetArrayPointer(s->f_pts[j / 2]), len * sizeof *cj);
+                continue;
+            }
+            double dz = z[j] - z[j - k];
+            for (size_t i = 0; i < len; i++)
+                cj[i] = (cj[i] - prev[i]) / dz;
+        }
+    memset(a, 0, (size_t)m * len * sizeof *a);
+    memcpy(a, c + (size_t)(m - 1) * len, len * sizeof *a);
+    for (int r = m - 2; r >= 0; r--) {
+        double d = s->t_poly - z[r];
+        for (int j = m - 1 - r; j >= 1; j--) {
+            double *aj = a + (size_t)j * len;
+            const double *lower = aj - len;
+            for (size_t i = 0; i < len; i++)
+                aj[i] = lower[i] + d * aj[i];
+        }
+        const double *cr = c + (size_t)r * len;
+        for (size_t i = 0; i < len; i++)
+            a[i] = d * a[i] + cr[i];
+    }
+    double hk = 1.0;
+    for (int j = 0; j < NM_ERK_COEFS; j++, hk *= s->h_poly) {
+        const double *aj = j < m ? a + (size_t)j * len : NULL;
+        for (size_t i = 0; i < len; i++)
+            s->poly[i * NM_ERK_COEFS + (size_t)j] = aj != NULL ? aj[i] * hk : 0.0;
+    }
+    s->poly_degree = m - 1;
 }
 
 /* The last step's polynomial's k-th derivative in t, at t (Horner's rule
