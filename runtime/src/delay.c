@@ -879,8 +879,9 @@ double nm__delays_next_break(const nm_delay_line *L, const nm_model *m, const nm
         if (b < best)
             best = b;
     }
-    /* the history start's discontinuity, propagated by sums of delays */
-    for (int k = 0; k < L->n_shift; k++)
+    /* the history start's discontinuity, propagated by sums of delays (none
+     * from rest: the past is the rest, and the run starts there, still) */
+    for (int k = 0; k < L->n_shift && !L->no_history; k++)
         if (L->shift[k] > t) {
             if (L->shift[k] < best) {
                 best = L->shift[k];

@@ -125,6 +125,32 @@ def test_he_muscle_steps_past_its_delays_with_the_error_unchanged():
     assert free_steps < 0.6 * capped_steps
 
 
+def test_from_rest_the_history_start_is_no_breakpoint(nmc_build):
+    """x' = (1 + u - x - x(t - T) / 2) / 50 ms, u a step at 0.5 s. From the
+    initial x = 2, the past (2) meets a moving x at t = 0, a jump of x'
+    that t = T carries into x'': a restart there and at the step. From rest
+    (--start equilibrium: x = 2/3, and its past with it) nothing jumps at
+    t = 0: the step is the only restart, and the run still matches the
+    method of steps (DOP853 at rtol 1e-13) to 5e-7 of the peak at rtol
+    1e-8 (measured 1.5e-7, as with the history start's breakpoints kept:
+    most of it is the step's kinks carried by the delay, which no
+    breakpoint marks)."""
+    exe = nmc_build(HERE / "models" / "rest_delay.nm")
+
+    def restarts(r):
+        assert r.code == 0, r.stderr
+        return int(r.stderr.split(" restarts")[0].rsplit(" ", 1)[1])
+    assert restarts(run_sim(exe, "--stats", *TIGHT)) == 2
+    r = run_sim(exe, "--start", "equilibrium", "--stats", *TIGHT)
+    assert restarts(r) == 1
+
+    def f(t, y, yd):
+        return (1 + (t >= 0.5) - y - 0.5 * yd) / 0.05
+    ref = method_of_steps(f, [2 / 3], lambda s: np.array([2 / 3]), 0.1, 1.0, corners=[0.5])
+    t, x = r.column("t"), r.column("x")
+    assert rel_error(x, ref(t)[:, 0]) < 5e-7
+
+
 def test_declared_history_gives_closed_form(models):
     r = run_sim(models["dde_cos"], *TIGHT)
     assert r.code == 0, r.stderr

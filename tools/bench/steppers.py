@@ -28,6 +28,8 @@ CASES = [
     ("oscillator", "release", [], None, 10.0),
     ("pendulum_reflex", "push_recovery", [], "35ms", 3.0),
     ("he2001_single", "ramp_hold", [], "1.5ms", 2.5),
+    # as the main job runs it (tools/he2001/reproduce.py): from rest
+    ("he2001_single", "ramp_hold", ["--start", "equilibrium"], "1.5ms", 2.5),
     ("he2001_single", "inertial_load", [], "1.5ms", 1.0),
     ("he2001_pair", "drive_step", [], "1ms", 2.0),
     ("he2001_pair", "perturbation", ["--t-end", "4"], "1ms", 4.0),
