@@ -33,6 +33,9 @@ CASES = [
     ("he2001_pair", "perturbation", ["--t-end", "4"]),
     ("stance", "push_hat", []),
     ("stance", "nudge", []),
+    # the fall followed (rtol 1e-6 parts from the tight run, docs/benchmarks.md)
+    ("stance", "nudge", ["--rtol", "1e-7"]),
+    ("stance", "nudge", ["--rtol", "1e-8"]),
     # Padé filters: the derived Jacobian composed with them (pade_jacobian.c),
     # KLU in the structure it gives from 32 states, against coloured differences
     ("he2001_single", "ramp_hold", ["--delays", "pade:3"]),
