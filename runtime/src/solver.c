@@ -59,6 +59,7 @@ typedef struct nm_run {
     /* SUNDIALS objects, created in this order and freed in reverse. */
     SUNContext ctx;
     N_Vector y, ele, ewt;
+    N_Vector col_scale;        /* KLU with Padé filters: each state's typical magnitude */
     N_Vector *dky;              /* derivatives 0..5 at a step's end, for the delays */
     N_Vector y_last, y_prev;   /* exact delays: the state at the last stored step's end, and
                                   at the one before's (have_prev: set) */
@@ -410,6 +411,15 @@ static nm_status use_analytic_jacobian(nm_run *r)
 typedef struct timed_solver {
     SUNLinearSolver inner;
     double *seconds;
+    /* A sparse system's columns scaled by each state's typical magnitude
+     * (NULL: as they are), x unscaled after. With Padé filters the matrix
+     * as it is looked so ill-conditioned to SUNDIALS' KLU module (its
+     * condition estimate past 1/eps^(2/3), states in SI spanning ~12
+     * decades) that it factorised afresh at half its set-ups: the He pair
+     * pade:3, 56 factorisations in 111 set-ups, 2 scaled (134.6M -> 122.0M
+     * instructions for drive_step). Without filters it had no such trouble,
+     * and scaling cost 2-4 % (the pair, a pool): they keep their columns. */
+    N_Vector col_scale;
 } timed_solver;
 
 static SUNLinearSolver inner_of(SUNLinearSolver S)
@@ -435,6 +445,15 @@ static int timed_initialize(SUNLinearSolver S)
 static int timed_setup(SUNLinearSolver S, SUNMatrix A)
 {
     double t0 = nm__seconds();
+    N_Vector cs = ((timed_solver *)S->content)->col_scale;
+    if (cs != NULL) { /* (CVODE rebuilds A from its saved Jacobian at each set-up) */
+        const double *d = N_VGetArrayPointer(cs);
+        const sunindextype *ptr = SUNSparseMatrix_IndexPointers(A);
+        double *v = SUNSparseMatrix_Data(A);
+        for (sunindextype j = 0; j < SUNSparseMatrix_Columns(A); j++)
+            for (sunindextype k = ptr[j]; k < ptr[j + 1]; k++)
+                v[k] *= d[j];
+    }
     int rc = SUNLinSolSetup(inner_of(S), A);
     *((timed_solver *)S->content)->seconds += nm__seconds() - t0;
     return rc;
@@ -444,6 +463,9 @@ static int timed_solve(SUNLinearSolver S, SUNMatrix A, N_Vector x, N_Vector b, s
 {
     double t0 = nm__seconds();
     int rc = SUNLinSolSolve(inner_of(S), A, x, b, tol);
+    N_Vector cs = ((timed_solver *)S->content)->col_scale;
+    if (cs != NULL && rc == SUNLS_SUCCESS) /* A D y = b: x = D y */
+        N_VProd(x, cs, x);
     *((timed_solver *)S->content)->seconds += nm__seconds() - t0;
     return rc;
 }
@@ -465,7 +487,8 @@ static int timed_free(SUNLinearSolver S)
     return 0;
 }
 
-static SUNLinearSolver timed(SUNLinearSolver inner, double *seconds, SUNContext ctx)
+static SUNLinearSolver timed(SUNLinearSolver inner, double *seconds, N_Vector col_scale,
+                             SUNContext ctx)
 {
     SUNLinearSolver S = inner != NULL ? SUNLinSolNewEmpty(ctx) : NULL;
     timed_solver *c = S != NULL ? malloc(sizeof *c) : NULL;
@@ -478,6 +501,7 @@ static SUNLinearSolver timed(SUNLinearSolver inner, double *seconds, SUNContext 
     }
     c->inner = inner;
     c->seconds = seconds;
+    c->col_scale = col_scale;
     S->content = c;
     S->ops->gettype = timed_type;
     S->ops->getid = timed_id;
@@ -530,13 +554,16 @@ static nm_status linear_solver(nm_run *r, sunindextype n)
                            SUNSparseMatrix_IndexValues(r->A));
         r->stats.sparse = 1;
         r->stats.colours = nm__sparse_n_color(r->sparse);
-        r->LS = timed(SUNLinSol_KLU(r->y, r->A, r->ctx), &r->stats.t_linear, r->ctx);
+        if (pade && (st = sun_check(r, (r->col_scale = N_VClone(r->y)) ? 0 : NM_SUN_NULL,
+                                    "N_VClone")))
+            return st;
+        r->LS = timed(SUNLinSol_KLU(r->y, r->A, r->ctx), &r->stats.t_linear, r->col_scale, r->ctx);
         return sun_check(r, r->LS ? 0 : NM_SUN_NULL, "SUNLinSol_KLU");
     }
     r->A = SUNDenseMatrix(n, n, r->ctx);
     if ((st = sun_check(r, r->A ? 0 : NM_SUN_NULL, "SUNDenseMatrix")))
         return st;
-    r->LS = timed(SUNLinSol_Dense(r->y, r->A, r->ctx), &r->stats.t_linear, r->ctx);
+    r->LS = timed(SUNLinSol_Dense(r->y, r->A, r->ctx), &r->stats.t_linear, NULL, r->ctx);
     return sun_check(r, r->LS ? 0 : NM_SUN_NULL, "SUNLinSol_Dense");
 }
 
@@ -620,6 +647,8 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
         else if (i >= m->n_state)
             scale = nm__delays_state_scale(r->delays, i - m->n_state);
         abs_tol[i] = atol * (scale > 0.0 && isfinite(scale) ? scale : 1.0);
+        if (r->col_scale != NULL)
+            N_VGetArrayPointer(r->col_scale)[i] = scale > 0.0 && isfinite(scale) ? scale : 1.0;
     }
     /* A step that lands on a jump of a derivative (a threshold: if E >= 1
      * then 8 else 0) must shrink until the jump's error fits atol: ~1e-10 s
@@ -710,6 +739,8 @@ static void run_free(nm_run *r)
     nm__pade_jacobian_free(r->pade_jac);
     if (r->dky != NULL)
         N_VDestroyVectorArray(r->dky, NM_DKY);
+    if (r->col_scale != NULL)
+        N_VDestroy(r->col_scale);
     if (r->y_last != NULL)
         N_VDestroy(r->y_last);
     if (r->y_prev != NULL)

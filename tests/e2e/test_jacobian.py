@@ -88,6 +88,27 @@ def test_pade_delays_take_the_derived_jacobian(sim):
         assert f"Jacobians ({how})" in out.stderr
 
 
+def test_sparse_lu_with_pade_filters_equals_dense_lu():
+    """The He pair with Padé filters (106 states) on KLU, its matrix's
+    columns scaled by the states' magnitudes and the solution unscaled
+    (runtime/src/solver.c, timed_solver), against dense LU: the same run to
+    1e-6 of each signal's peak at rtol 1e-8 (measured 2.7e-8) in as many
+    right-hand sides within 10 % (2,547 against 2,469). Without the
+    unscaling the run fails at t = 0 (its Newton iteration diverges)."""
+    sim = Simulator(REPO / "models" / "he2001" / "agonist_antagonist.nm", experiment="drive_step")
+    sim.delays("pade:3")
+    runs, rhs = {}, {}
+    for kind in ("dense", "klu"):
+        sim.linsol(kind)
+        runs[kind] = sim.run(rtol=1e-8, atol=1e-11)
+        assert sim.stats()["sparse"] == (kind == "klu")
+        rhs[kind] = sim.stats()["rhs"]
+    for name in runs["dense"].dtype.names[1:]:
+        peak = np.abs(runs["dense"][name]).max()
+        np.testing.assert_allclose(runs["klu"][name], runs["dense"][name], rtol=0, atol=1e-6 * peak)
+    assert abs(rhs["klu"] - rhs["dense"]) <= 0.1 * rhs["dense"]
+
+
 def test_jacobian_flag_refuses_an_unknown_kind(sim):
     out = sim("he2001_single", "--jacobian", "symbolic")
     assert out.code == 2
