@@ -234,7 +234,8 @@ static nm_status nesting_order(nm_sim *sim, nm_delay_line *L)
 }
 
 /* The states delay i's quantity reads itself (NULL own: its states list,
- * NULL states: every state), marked in mark with stamp. */
+ * NULL states: every state), marked in mark with stamp, after the n in
+ * list; -1 if the model names a state it does not have. */
 static int mark_own(const nm_delay_line *L, int i, int *mark, int stamp, int *list, int n)
 {
     const nm_delay_info *d = &L->model->delays[i];
@@ -242,6 +243,8 @@ static int mark_own(const nm_delay_line *L, int i, int *mark, int stamp, int *li
     int m = d->own != NULL ? d->n_own : d->states != NULL ? d->n_states : L->n;
     for (int r = 0; r < m; r++) {
         int k = own != NULL ? own[r] : r;
+        if (k < 0 || k >= L->n)
+            return -1;
         if (mark[k] != stamp && L->packed[k] >= 0) {
             mark[k] = stamp;
             list[n++] = k;
@@ -259,13 +262,18 @@ static nm_status lookup_lists(nm_sim *sim, nm_delay_line *L)
     int *mark = malloc(n * sizeof *mark), *list = malloc(n * sizeof *list);
     int *len = calloc((size_t)L->nd, sizeof *len);
     int **lists = calloc((size_t)L->nd, sizeof *lists);
-    nm_status st = mark && list && len && lists ? NM_OK : NM_ERR_MEMORY;
-    for (size_t k = 0; k < n && st == NM_OK; k++)
+    int bad = -1; /* a delay naming a state the model does not have */
+    int ok = mark && list && len && lists;
+    for (size_t k = 0; k < n && ok; k++)
         mark[k] = -1;
-    for (int o = 0; o < L->nd && st == NM_OK; o++) {
+    for (int o = 0; o < L->nd && ok && bad < 0; o++) {
         int i = L->inner_first[o];
         const nm_delay_info *d = &L->model->delays[i];
         int m = mark_own(L, i, mark, i, list, 0);
+        if (m < 0) {
+            bad = i;
+            break;
+        }
         for (int j = 0; j < d->n_inner; j++) {
             int in = d->inner[j];
             if (L->T[in] > 0.0)
@@ -278,19 +286,17 @@ static nm_status lookup_lists(nm_sim *sim, nm_delay_line *L)
         }
         len[i] = m;
         lists[i] = malloc((size_t)(m > 0 ? m : 1) * sizeof **lists);
-        if (lists[i] == NULL)
-            st = NM_ERR_MEMORY;
-        else
+        ok = lists[i] != NULL;
+        if (ok)
             memcpy(lists[i], list, (size_t)m * sizeof *list);
         total += (size_t)m;
     }
-    if (st == NM_OK) {
+    if (ok && bad < 0) {
         L->look_state = malloc((total > 0 ? total : 1) * sizeof *L->look_state);
         L->look_packed = malloc((total > 0 ? total : 1) * sizeof *L->look_packed);
-        if (L->look_state == NULL || L->look_packed == NULL)
-            st = NM_ERR_MEMORY;
+        ok = L->look_state != NULL && L->look_packed != NULL;
     }
-    for (int i = 0, e = 0; i < L->nd && st == NM_OK; i++) {
+    for (int i = 0, e = 0; i < L->nd && ok && bad < 0; i++) {
         L->look_at[i] = e;
         for (int r = 0; r < len[i]; r++, e++) {
             L->look_state[e] = lists[i][r];
@@ -313,7 +319,10 @@ static nm_status lookup_lists(nm_sim *sim, nm_delay_line *L)
     free(len);
     free(list);
     free(mark);
-    return st == NM_OK ? NM_OK : nm__fail(sim, NM_ERR_MEMORY, "out of memory");
+    if (bad >= 0)
+        return nm__fail(sim, NM_ERR_SOLVER, "model error: %s (%s) reads a state the model does "
+                        "not have", L->model->delays[bad].text, L->model->delays[bad].where);
+    return ok ? NM_OK : nm__fail(sim, NM_ERR_MEMORY, "out of memory");
 }
 
 nm_status nm__delays_create(nm_sim *sim, nm_delay_mode mode, int order, double t_end,

@@ -314,6 +314,36 @@ static void an_alias_of_the_same_time_is_looked_up_once(void **state)
     }
 }
 
+/* A delay naming a state beyond the model's: one line, no lookup. */
+static const int bad_own[] = {7};
+static const nm_delay_info bad_delays[] = {
+    {"delay(b, T)", "twin.nm:6", 0, 0, NULL, 1.0, 0, 2, twin_states, 0, NULL, NULL, 1, bad_own, NULL, 0},
+};
+static void bad_times(const double *p, double *T)
+{
+    T[0] = p[0];
+}
+
+static const nm_model bad_model = {
+    .abi = NM_ABI_VERSION,
+    .name = "bad", .n_state = 2, .n_param = 2, .n_signal = 2,
+    .params = twin_params, .signals = twin_signals, .param_defaults = twin_defaults,
+    .n_delay = 1, .delays = bad_delays, .delay_times = bad_times,
+    .delay_source = twin_source,
+};
+
+static void a_delay_naming_a_missing_state_is_a_model_error(void **state)
+{
+    (void)state;
+    nm_sim *sim = nm_sim_create(&bad_model);
+    nm_delay_line *L = NULL;
+    assert_int_equal(nm__delays_create(sim, NM_DELAY_EXACT, 0, 100.0, &L), NM_ERR_SOLVER);
+    assert_string_equal(nm_sim_error(sim),
+                        "model error: delay(b, T) (twin.nm:6) reads a state the model does not have");
+    nm__delays_free(L);
+    nm_sim_destroy(sim);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -324,6 +354,7 @@ int main(void)
         cmocka_unit_test(zero_delay_is_the_current_value),
         cmocka_unit_test(pade_filter_starts_at_rest),
         cmocka_unit_test(an_alias_of_the_same_time_is_looked_up_once),
+        cmocka_unit_test(a_delay_naming_a_missing_state_is_a_model_error),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
