@@ -580,8 +580,6 @@ const int *nm__delays_read_list(const nm_delay_line *L, int *n_read)
     return L != NULL ? L->read_list : NULL;
 }
 
-/* Read state j (of read_list) at s from the polynomial of the step in slot
- * (Horner in s - t_j). */
 /* c[0] + c[1] dt + ... + c[q] dt^q by Horner's rule. (Unrolled by order it
  * took 7 % fewer instructions and ran no faster, on pools slower.) */
 static inline double horner(const double *c, int q, double dt)
@@ -592,28 +590,31 @@ static inline double horner(const double *c, int q, double dt)
     return v;
 }
 
+/* Read state j (of read_list) at s from the polynomial of the step in slot
+ * (Horner in s - t_j). */
 static double step_value(const nm_delay_line *L, int slot, int j, double s)
 {
     int q = L->q_step[slot];
     return horner(L->arena + L->off_step[slot] + (size_t)j * (size_t)(q + 1), q, s - L->t_step[slot]);
 }
 
-/* The states delay i reads at s, from the step polynomial that covers s
- * (or, past the last, that one's extrapolated); the others in xs are left
- * as they are. */
+/* The states on delay i's lookup list at s, from the step polynomial that
+ * covers s (or, past the last, that one's extrapolated); the others in xs
+ * are left as they are. */
 static void interpolate(nm_delay_line *L, int i, double s, double *xs)
 {
     /* The first step that ends at or after s (the last if none does): the
      * one found last time or the next, else by bisection. */
     long *hint = &L->hint[(size_t)i * NM_DELAY_HINTS
                           + (size_t)(L->depth < NM_DELAY_HINTS ? L->depth : NM_DELAY_HINTS - 1)];
-    int last = L->count - 1, lo = (int)(*hint - L->dropped);
-    int found = 0;
-    for (int k = 0; k < 2 && !found; k++, lo++)
-        found = lo >= 0 && lo <= last && (lo == last || step_time(L, lo) >= s)
-                && (lo == 0 || step_time(L, lo - 1) < s);
-    lo--;
-    if (!found) {
+    int last = L->count - 1, lo = -1;
+    for (int k = 0, c = (int)(*hint - L->dropped); k < 2; k++, c++)
+        if (c >= 0 && c <= last && (c == last || step_time(L, c) >= s)
+            && (c == 0 || step_time(L, c - 1) < s)) {
+            lo = c;
+            break;
+        }
+    if (lo < 0) {
         int hi = last;
         lo = 0;
         while (lo < hi) {
