@@ -126,6 +126,46 @@ def test_signals_some_computes_a_let_only_where_it_is_needed():
     compile_c(c, "-O2")
 
 
+def test_delay_descriptors_name_own_states_twins_and_inputs():
+    """Each delay's descriptor (nm_delay_info): the states its quantity
+    reads itself (own) beside those read through its inner delays too
+    (states); 1 + the first delay of the same quantity and history
+    (alias: b2 of b, by another param, whose value is compared at run
+    time; c, another quantity, none); and the inputs its source computes
+    (delayN_inputs, one flag per input row; a delay that reads none calls
+    no inputs_at)."""
+    ir = lower("""
+    model m
+    input u = 0
+    input w = 0
+    param T = 10 ms
+    param T2 = 10 ms
+    state x = 1
+    state y = 0
+    let r = x + u
+    let a = delay(y, T)
+    let q = r + a
+    let b = delay(q, T)
+    let b2 = delay(q, T2)
+    let c = delay(x, T)
+    x' = (b + b2 + c + w - x) / 1 s
+    y' = (x - y) / 1 s
+    """)
+    by_text = {d.text: d for d in ir.delays}
+    da, db, db2, dc = (by_text[t] for t in ("delay(y, T)", "delay(q, T)", "delay(q, T2)", "delay(x, T)"))
+    assert [k for k, _ in db.own] == [0] and sorted(k for k, _ in db.states) == [0, 1]
+    assert [k for k, _ in da.own] == [1]
+    c = emit_c(ir)
+    rows = c[c.index("static const nm_delay_info delays[] = {"):]
+    row = {d.text: next(line for line in rows.splitlines() if f'"{d.text}"' in line) for d in ir.delays}
+    assert row["delay(q, T2)"].endswith(f", {db.index + 1} }},")
+    for d in (da, db, dc):
+        assert row[d.text].endswith(", 0 },")
+    assert f"static const unsigned char delay{db.index}_inputs[] = {{ 1, 0 }};" in c
+    assert f"delay{da.index}_inputs" not in c and f"delay{dc.index}_inputs" not in c
+    compile_c(c, "-O2")
+
+
 def test_whole_powers_are_products_and_other_powers_pow():
     """x^k and pow(x, k) for a whole number k, |k| <= 8, written in the model
     (a literal, a const, arithmetic of numbers) are nm_powi(x, k), in the
