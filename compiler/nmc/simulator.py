@@ -250,9 +250,10 @@ class Simulator:
 
     def method(self, kind: str):
         """The time stepper for the runs that follow: "auto" (the default:
-        ESDIRK when breakpoints come closer than 10 ms on average, else
-        BDF), "bdf" (CVODE), "dirk" (ARKODE ESDIRK) or "erk" (ARKODE
-        explicit Runge-Kutta, for non-stiff models), as --method."""
+        when breakpoints come closer than 10 ms on average the explicit
+        method, or ESDIRK if the model is stiff at that spacing, else BDF),
+        "bdf" (CVODE), "dirk" (ARKODE ESDIRK) or "erk" (ARKODE explicit
+        Runge-Kutta, for non-stiff models), as --method."""
         kinds = ("auto", "bdf", "dirk", "erk")
         if kind not in kinds:
             raise SimulationError(f"method: expected auto, bdf, dirk or erk, got {kind!r}")

@@ -31,6 +31,13 @@
 #define NM_AUTO_WINDOW 0.5
 #define NM_AUTO_SPACING 0.01
 #define NM_AUTO_MIN 20
+/* ... and there the explicit method rather than ESDIRK when the model's
+ * fastest rate at the start (the derived Jacobian's spectral radius, by
+ * power iteration, in states scaled by their magnitudes) times the
+ * breakpoints' mean spacing is within this (Dormand-Prince 5(4) is stable
+ * to about 3.3 on the negative real axis), for up to NM_AUTO_ERK_MAX states. */
+#define NM_AUTO_ERK_REACH 2.0
+#define NM_AUTO_ERK_MAX 256
 /* The extrapolated past's error allowed, in CVODE's weighted norm. */
 #define NM_EXTRAPOLATION_TOL 0.5
 /* Derivatives kept of a step for the delays: CVODE's BDF order 5, + 1. */
@@ -86,7 +93,8 @@ typedef struct nm_run {
     double *live_input, *live_p;
     unsigned char *live_given;
     int live_waiting;
-    double *sample_T;          /* 2 n_sampled: the periods, then the next values (apply_samples) */
+    double *sample_T;          /* 3 n_sampled: the periods, the next values and the last
+                                  sample index taken (apply_samples) */
 } nm_run;
 
 /* ------------------------------------------------------- checking SUNDIALS */
@@ -785,7 +793,7 @@ static nm_status run_alloc(nm_run *r)
     r->units = malloc((nr + 1) * sizeof *r->units);
     r->signals = malloc((m->n_signal > 0 ? (size_t)m->n_signal : 1) * sizeof *r->signals);
     r->values = malloc((nr > 0 ? nr : 1) * sizeof *r->values);
-    r->sample_T = malloc(((size_t)m->n_sampled * 2 + 1) * sizeof *r->sample_T);
+    r->sample_T = calloc((size_t)m->n_sampled * 3 + 1, sizeof *r->sample_T);
     if (!r->names || !r->units || !r->signals || !r->values || !r->sample_T)
         return nm__fail(r->sim, NM_ERR_MEMORY, "out of memory");
     r->names[0] = "t";
@@ -978,12 +986,60 @@ static nm_status live_apply(nm_run *r, double t)
     return NM_OK;
 }
 
+/* An estimate of the spectral radius of the model's derived Jacobian at
+ * its initial state (the delayed values their history), in states scaled
+ * by their typical magnitudes: the norm growth over the last of 40 power
+ * iterations (at least the radius for a complex pair, where they do not
+ * converge); HUGE_VAL if there is none to take (no derived Jacobian, too
+ * many states, a failure). */
+static double fastest_rate(nm_run *r)
+{
+    const nm_model *m = r->model;
+    int n = m->n_state;
+    if (n <= 0 || n > NM_AUTO_ERK_MAX || m->jacobian == NULL)
+        return HUGE_VAL;
+    double *J = malloc((size_t)n * (size_t)(n + 2) * sizeof *J);
+    if (J == NULL || nm_sim_jacobian(r->sim, NULL, 1, J) != NM_OK) {
+        free(J);
+        r->sim->error[0] = '\0'; /* only a probe: the run goes on */
+        return HUGE_VAL;
+    }
+    double *v = J + (size_t)n * (size_t)n, *w = v + n, rho = 0.0;
+    for (int i = 0; i < n; i++)
+        v[i] = 1.0 / sqrt((double)n);
+    for (int k = 0; k < 40; k++) {
+        double norm = 0.0;
+        for (int i = 0; i < n; i++) { /* w = D^-1 J D v, row-major J */
+            double sum = 0.0, di = m->state_scale ? m->state_scale[i] : 1.0;
+            for (int j = 0; j < n; j++)
+                sum += J[(size_t)i * (size_t)n + (size_t)j] * v[j] *
+                       (m->state_scale ? m->state_scale[j] : 1.0);
+            w[i] = sum / (di > 0.0 ? di : 1.0);
+            norm += w[i] * w[i];
+        }
+        norm = sqrt(norm);
+        if (!(norm > 0.0) || !isfinite(norm)) {
+            rho = isfinite(norm) ? rho : HUGE_VAL;
+            break;
+        }
+        if (k >= 30 && norm > rho)
+            rho = norm;
+        for (int i = 0; i < n; i++)
+            v[i] = w[i] / norm;
+    }
+    free(J);
+    return rho;
+}
+
 /*
- * The stepper for a run of t_end: as asked, or (auto) ESDIRK when the
- * restarts in its first NM_AUTO_WINDOW come NM_AUTO_SPACING apart or
- * closer on average (noise holds: BDF spends ~20 steps climbing back from
- * order 1 after each, ESDIRK ~3; on smooth runs BDF takes fewer
- * right-hand sides), and at least NM_AUTO_MIN of them.
+ * The stepper for a run of t_end: as asked, or (auto) a one-step method
+ * when the restarts in its first NM_AUTO_WINDOW come NM_AUTO_SPACING apart
+ * or closer on average (noise holds: BDF spends ~20 steps climbing back
+ * from order 1 after each, ESDIRK ~3; on smooth runs BDF takes fewer
+ * right-hand sides), and at least NM_AUTO_MIN of them. The one-step method
+ * is the explicit one where the model is not stiff at that spacing (the He
+ * pair's noise runs: 1.2-3.5x faster than ESDIRK, at half its error), else
+ * ESDIRK; with Padé filters (their own fast rates) ESDIRK.
  */
 static nm_method choose_method(nm_run *r, double t_end)
 {
@@ -998,23 +1054,32 @@ static nm_method choose_method(nm_run *r, double t_end)
         n += !kink;
         t = b;
     }
-    return n >= NM_AUTO_MIN && n * NM_AUTO_SPACING >= span ? NM_METHOD_DIRK : NM_METHOD_BDF;
+    if (n < NM_AUTO_MIN || n * NM_AUTO_SPACING < span)
+        return NM_METHOD_BDF;
+    if (r->n_solve == r->model->n_state && fastest_rate(r) * span / n <= NM_AUTO_ERK_REACH)
+        return NM_METHOD_ERK;
+    return NM_METHOD_DIRK;
 }
 
 /* At a breakpoint b: each sampled state whose sample time b is takes its
- * next value (all from the state before any of them changes). */
+ * next value (all from the state before any of them changes), once: a
+ * stimulus's corner or the explicit method's stop within rounding of the
+ * same sample time is a breakpoint of its own (an EMG table's corners every
+ * 10 ms on a 1 ms filter took its step twice there, 210 times in 9.9 s). */
 static nm_status apply_samples(nm_run *r, double b)
 {
     const nm_model *m = r->model;
-    double *T = r->sample_T, *next = r->sample_T + m->n_sampled;
+    double *T = r->sample_T, *next = r->sample_T + m->n_sampled, *taken = next + m->n_sampled;
     double *y = N_VGetArrayPointer(r->y);
     m->sample_periods(r->ev.p, T); /* (live edits may change a period's params) */
     nm__delays_bind(r->delays, y);
     m->sample_next(&r->ev, b, y, next);
     for (int i = 0; i < m->n_sampled; i++) {
         double k = round(b / T[i]);
-        if (k >= 1.0 && fabs(b / T[i] - k) <= 1e-9)
+        if (k >= 1.0 && fabs(b / T[i] - k) <= 1e-9 && k > taken[i]) {
             y[m->sampled_states[i]] = next[i];
+            taken[i] = k;
+        }
     }
     return NM_OK;
 }

@@ -71,3 +71,20 @@ def test_the_rest_is_the_maps_fixed_point(nmc_build):
     rest = {row.split(",")[0]: float(row.split(",")[2]) for row in r.stdout.splitlines()[2:]
             if row.split(",")[1] == "state"}
     assert rest == pytest.approx({"f.u1": 0.5, "f.u2": 0.5}, abs=1e-9)
+
+
+@pytest.mark.parametrize("method", ["bdf", "dirk", "erk"])
+def test_each_sample_is_taken_once(method):
+    """A counter sampled every 1 ms beside a delayed table (corners every
+    10 ms, whose images 90 ms on fall within rounding of sample times and
+    are breakpoints of their own): n counts the samples, 100 every 0.1 s,
+    with every stepper (before the fix a sample there was taken twice: 106
+    by 0.1 s, 1,027 by 1 s); u holds the table's value 90 ms back."""
+    sim = Simulator(MODEL.parent / "sample_count.nm", "count")
+    sim.method(method)
+    d = sim.run()
+    assert list(d["n"]) == [round(t * 1000) for t in d["t"]]
+    table = np.genfromtxt(MODEL.parent / "sample_count.csv", delimiter=",", names=True)
+    late = d["t"] >= 0.1
+    want = np.interp(np.round(d["t"][late] - 0.09, 9), table["t"], table["v"])
+    np.testing.assert_allclose(d["u"][late], want, rtol=0, atol=1e-12)

@@ -1,5 +1,5 @@
-"""The two time steppers: CVODE's BDF and ARKODE's ESDIRK, and the choice
-between them (--method auto). Numbers against a tight BDF run (rtol 1e-10,
+"""The time steppers: CVODE's BDF, ARKODE's ESDIRK and explicit RK, and the
+choice between them (--method auto). Numbers against a tight BDF run (rtol 1e-10,
 atol 1e-13): the largest difference over the recorded signals relative to
 each signal's peak."""
 import numpy as np
@@ -9,7 +9,8 @@ from conftest import REPO
 from nmc.simulator import SimulationError, Simulator
 
 PAIR = REPO / "models" / "he2001" / "agonist_antagonist.nm"
-BDF, DIRK = 1, 2  # nm_stats.method
+BDF, DIRK, ERK = 1, 2, 3  # nm_stats.method
+HERE = REPO / "tests" / "e2e"
 
 
 def error(data, ref):
@@ -24,10 +25,13 @@ def pair():
     return sim, ref
 
 
-def test_noise_held_1_ms_takes_esdirk_with_a_sixth_of_the_steps(pair):
+def test_noise_held_1_ms_takes_a_one_step_method(pair):
     """The pair's perturbation: a noise held 1 ms restarts the solver 1,000
-    times a second. auto takes ESDIRK there (measured 1,773 steps and an
-    error of 1.1e-5 in 0.5 s), which BDF takes 12,049 steps for (8.2e-6)."""
+    times a second. auto takes the explicit method there (the pair's fastest
+    rate at the start, 1,000/s, times the breakpoints' 0.76 ms spacing is
+    0.76, within Dormand-Prince's stability; measured 2,221 steps and an
+    error of 1.8e-6 in 0.5 s), which BDF takes 12,049 steps for (8.2e-6) and
+    ESDIRK 1,773 (1.1e-5) in more time."""
     sim, ref = pair
     sim.method("auto")
     auto = sim.run()
@@ -35,11 +39,30 @@ def test_noise_held_1_ms_takes_esdirk_with_a_sixth_of_the_steps(pair):
     sim.method("bdf")
     bdf = sim.run()
     bdf_stats = sim.stats()
+    sim.method("dirk")
+    dirk = sim.run()
     sim.method("auto")
-    assert auto_stats["method"] == DIRK and bdf_stats["method"] == BDF
-    assert auto_stats["steps"] < bdf_stats["steps"] / 5
-    assert error(auto, ref) < 2 * error(bdf, ref)
+    assert auto_stats["method"] == ERK and bdf_stats["method"] == BDF
+    assert auto_stats["steps"] < bdf_stats["steps"] / 4
+    assert error(auto, ref) < error(bdf, ref) and error(auto, ref) < error(dirk, ref)
     assert error(auto, ref) < 3e-5
+
+
+@pytest.mark.parametrize("k, method", [(10.0, ERK), (1e6, DIRK)])
+def test_noise_on_a_lag_takes_erk_unless_stiff(k, method):
+    """x' = k (u - x), u a noise held 1 ms: at k = 10/s the explicit method
+    (10/s x 1 ms is far within its stability), at k = 1e6/s ESDIRK (an
+    explicit step would be held to ~3 us; measured 39,121 steps for 1 s).
+    Either follows a tight BDF run to 1e-4 of the peak (measured 1.9e-9 and
+    1.7e-7)."""
+    sim = Simulator(HERE / "models" / "noisy_lag.nm", experiment="noisy")
+    sim.set("k", k)
+    sim.method("bdf")
+    ref = sim.run(rtol=1e-10, atol=1e-13)
+    sim.method("auto")
+    run = sim.run(rtol=1e-6, atol=1e-9)
+    assert sim.stats()["method"] == method
+    assert error(run, ref) < 1e-4
 
 
 @pytest.mark.parametrize("model, experiment", [("he2001/single_muscle.nm", "ramp_hold"),
