@@ -365,8 +365,13 @@ nm_status nm__delays_create(nm_sim *sim, nm_delay_mode mode, int order, double t
         L->packed[k] = -1;
     for (int i = 0; i < L->nd; i++) {
         const nm_delay_info *d = &m->delays[i];
-        for (int r = 0; r < (d->states != NULL ? d->n_states : L->n); r++)
-            L->packed[d->states != NULL ? d->states[r] : r] = 0;
+        for (int r = 0; r < (d->states != NULL ? d->n_states : L->n); r++) {
+            int k = d->states != NULL ? d->states[r] : r;
+            if (k < 0 || k >= L->n)
+                return nm__fail(sim, NM_ERR_SOLVER, "model error: %s (%s) reads a state the model "
+                                "does not have", d->text, d->where);
+            L->packed[k] = 0;
+        }
     }
     for (int k = 0; k < L->n; k++)
         if (L->packed[k] == 0) {

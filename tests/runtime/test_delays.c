@@ -314,10 +314,14 @@ static void an_alias_of_the_same_time_is_looked_up_once(void **state)
     }
 }
 
-/* A delay naming a state beyond the model's: one line, no lookup. */
+/* A delay naming a state beyond the model's, among its own states or its
+ * states: one line, no lookup. */
 static const int bad_own[] = {7};
 static const nm_delay_info bad_delays[] = {
     {"delay(b, T)", "twin.nm:6", 0, 0, NULL, 1.0, 0, 2, twin_states, 0, NULL, NULL, 1, bad_own, NULL, 0},
+};
+static const nm_delay_info bad_states_delays[] = {
+    {"delay(b, T)", "twin.nm:7", 0, 0, NULL, 1.0, 0, 1, bad_own, 0, NULL, NULL, 1, twin_own, NULL, 0},
 };
 static void bad_times(const double *p, double *T)
 {
@@ -335,13 +339,19 @@ static const nm_model bad_model = {
 static void a_delay_naming_a_missing_state_is_a_model_error(void **state)
 {
     (void)state;
-    nm_sim *sim = nm_sim_create(&bad_model);
-    nm_delay_line *L = NULL;
-    assert_int_equal(nm__delays_create(sim, NM_DELAY_EXACT, 0, 100.0, &L), NM_ERR_SOLVER);
-    assert_string_equal(nm_sim_error(sim),
-                        "model error: delay(b, T) (twin.nm:6) reads a state the model does not have");
-    nm__delays_free(L);
-    nm_sim_destroy(sim);
+    for (int which = 0; which < 2; which++) {
+        nm_model model = bad_model;
+        if (which == 1)
+            model.delays = bad_states_delays;
+        nm_sim *sim = nm_sim_create(&model);
+        nm_delay_line *L = NULL;
+        assert_int_equal(nm__delays_create(sim, NM_DELAY_EXACT, 0, 100.0, &L), NM_ERR_SOLVER);
+        assert_string_equal(nm_sim_error(sim), which == 0
+                            ? "model error: delay(b, T) (twin.nm:6) reads a state the model does not have"
+                            : "model error: delay(b, T) (twin.nm:7) reads a state the model does not have");
+        nm__delays_free(L);
+        nm_sim_destroy(sim);
+    }
 }
 
 int main(void)
