@@ -7,7 +7,8 @@
 set -euo pipefail
 repo=$(cd "$(dirname "$0")/.." && pwd)
 
-# dpkg-dev and xz-utils: dpkg-source, to unpack Debian's SUNDIALS source
+# dpkg-dev, xz-utils and debian-archive-keyring: dpkg-source, to unpack
+# Debian's SUNDIALS source, and the keys apt checks its index with
 # (tools/build_sundials.sh); iproute2: `ip`, which the live test needs
 # inside its network namespace;
 # openjdk-17-jdk-headless: javac and java, with which a test decodes the
@@ -15,7 +16,7 @@ repo=$(cd "$(dirname "$0")/.." && pwd)
 debs=(build-essential cmake pkg-config python3 python3-venv python3-pip
       libsundials-dev libsuitesparse-dev libnlopt-dev liblapacke-dev libcmocka-dev
       liblcm-dev liblcm-bin libglib2.0-dev libjansson-dev libgsl-dev libdouble-conversion-dev
-      dpkg-dev xz-utils iproute2 openjdk-17-jdk-headless)
+      dpkg-dev xz-utils debian-archive-keyring iproute2 openjdk-17-jdk-headless)
 missing=()
 for p in "${debs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' || missing+=("$p")

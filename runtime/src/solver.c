@@ -590,6 +590,20 @@ static nm_status set_max_step(nm_run *r)
                        : NM_OK;
 }
 
+/* State i's typical magnitude (a model state's declared scale, a Padé
+ * state's its quantity's), 1 where it has none usable: the solver scales
+ * its tolerances, KLU's columns and the stiffness probe by it. */
+static double state_magnitude(const nm_run *r, int i)
+{
+    const nm_model *m = r->model;
+    double scale = 1.0;
+    if (i < m->n_state && m->state_scale != NULL)
+        scale = m->state_scale[i];
+    else if (i >= m->n_state)
+        scale = nm__delays_state_scale(r->delays, i - m->n_state);
+    return scale > 0.0 && isfinite(scale) ? scale : 1.0;
+}
+
 static nm_status solver_create(nm_run *r, double rtol, double atol)
 {
     const nm_model *m = r->model;
@@ -649,14 +663,10 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
     /* Absolute tolerances per state, scaled by each one's typical magnitude. */
     double *abs_tol = N_VGetArrayPointer(r->ewt);
     for (int i = 0; i < r->n_solve; i++) {
-        double scale = 1.0;
-        if (i < m->n_state && m->state_scale != NULL)
-            scale = m->state_scale[i];
-        else if (i >= m->n_state)
-            scale = nm__delays_state_scale(r->delays, i - m->n_state);
-        abs_tol[i] = atol * (scale > 0.0 && isfinite(scale) ? scale : 1.0);
+        double scale = state_magnitude(r, i);
+        abs_tol[i] = atol * scale;
         if (r->col_scale != NULL)
-            N_VGetArrayPointer(r->col_scale)[i] = scale > 0.0 && isfinite(scale) ? scale : 1.0;
+            N_VGetArrayPointer(r->col_scale)[i] = scale;
     }
     /* A step that lands on a jump of a derivative (a threshold: if E >= 1
      * then 8 else 0) must shrink until the jump's error fits atol: ~1e-10 s
@@ -1004,18 +1014,20 @@ static double fastest_rate(nm_run *r)
         r->sim->error[0] = '\0'; /* only a probe: the run goes on */
         return HUGE_VAL;
     }
+    for (int i = 0; i < n; i++) /* D^-1 J D, row-major */
+        for (int j = 0; j < n; j++)
+            J[(size_t)i * (size_t)n + (size_t)j] *= state_magnitude(r, j) / state_magnitude(r, i);
     double *v = J + (size_t)n * (size_t)n, *w = v + n, rho = 0.0;
     for (int i = 0; i < n; i++)
         v[i] = 1.0 / sqrt((double)n);
     for (int k = 0; k < 40; k++) {
         double norm = 0.0;
-        for (int i = 0; i < n; i++) { /* w = D^-1 J D v, row-major J */
-            double sum = 0.0, di = m->state_scale ? m->state_scale[i] : 1.0;
+        for (int i = 0; i < n; i++) {
+            double sum = 0.0;
             for (int j = 0; j < n; j++)
-                sum += J[(size_t)i * (size_t)n + (size_t)j] * v[j] *
-                       (m->state_scale ? m->state_scale[j] : 1.0);
-            w[i] = sum / (di > 0.0 ? di : 1.0);
-            norm += w[i] * w[i];
+                sum += J[(size_t)i * (size_t)n + (size_t)j] * v[j];
+            w[i] = sum;
+            norm += sum * sum;
         }
         norm = sqrt(norm);
         if (!(norm > 0.0) || !isfinite(norm)) {

@@ -171,8 +171,8 @@ nm_stepper *nm__stepper_create(nm_method method, SUNContext ctx, nm_rhs_fn f, do
         s->f_in[0] = N_VClone(y);
         s->f_in[1] = N_VClone(y);
         s->y_acc = N_VClone(y);
-        int ok = s->poly != NULL && s->work != NULL && s->y_in != NULL && s->f_in[0] != NULL && s->f_in[1] != NULL
-                 && s->y_acc != NULL;
+        int ok = s->poly != NULL && s->work != NULL && s->y_in != NULL && s->f_in[0] != NULL
+                 && s->f_in[1] != NULL && s->y_acc != NULL;
         if (ok) {
             N_VScale(1.0, y, s->y_acc);
             s->t_acc = t0;
