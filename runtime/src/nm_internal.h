@@ -320,7 +320,9 @@ int nm__stepper_setup(nm_stepper *s, void *user_data, double rtol, N_Vector abst
                       nm_err_fn on_error);
 int nm__stepper_jac_fn(nm_stepper *s, nm_jac_fn jac);
 int nm__stepper_max_step(nm_stepper *s, double h);
-int nm__stepper_stop_time(nm_stepper *s, double t);
+/* Stop at t; after: the stop after it, if known (else HUGE_VAL), which the
+ * one-step methods plan their steps to. */
+int nm__stepper_stop_time(nm_stepper *s, double t, double after);
 /* To tout (one_step: one step towards it). */
 int nm__stepper_evolve(nm_stepper *s, double tout, N_Vector y, double *tret, int one_step);
 int nm__stepper_dky(nm_stepper *s, double t, int k, N_Vector dky);

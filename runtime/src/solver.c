@@ -61,7 +61,7 @@ typedef struct nm_run {
     double t_step_prev;        /* end of the step before the last (oldest lookup time) */
     double t_min_delay;        /* the shortest positive delay (exact mode), else HUGE_VAL */
     double reach;              /* how far a step may extrapolate the past (control_reach) */
-    double t_stop;             /* the stepper's stop time */
+    double t_stop, t_after;    /* the stepper's stop time, and the one after it */
     nm_method method;          /* the stepper chosen for this run (choose_method) */
     /* SUNDIALS objects, created in this order and freed in reverse. */
     SUNContext ctx;
@@ -575,11 +575,13 @@ static nm_status linear_solver(nm_run *r, sunindextype n)
     return sun_check(r, r->LS ? 0 : NM_SUN_NULL, "SUNLinSol_Dense");
 }
 
-/* The stepper stops at t (a breakpoint, the run's end, a live sample). */
-static nm_status set_stop_time(nm_run *r, double t)
+/* The stepper stops at t (a breakpoint, the run's end, a live sample);
+ * after: the stop after that one, if known (HUGE_VAL: not). */
+static nm_status set_stop_time(nm_run *r, double t, double after)
 {
     r->t_stop = t;
-    return step_check(r, nm__stepper_stop_time(r->stepper, t), "SetStopTime");
+    r->t_after = after;
+    return step_check(r, nm__stepper_stop_time(r->stepper, t, after), "SetStopTime");
 }
 
 /* The user's longest step, or the one the delays' extrapolation allows. */
@@ -739,7 +741,7 @@ static nm_status take_back(nm_run *r, double *tret)
     r->stats.taken_back++;
     if ((st = step_check(r, nm__stepper_restart(r->stepper, *tret, r->y), "ReInit")))
         return st;
-    return set_stop_time(r, r->t_stop);
+    return set_stop_time(r, r->t_stop, r->t_after);
 }
 
 static void run_free(nm_run *r)
@@ -816,11 +818,10 @@ static nm_status run_alloc(nm_run *r)
     return NM_OK;
 }
 
-/* The next breakpoint after t, checked: a model must move forward, and its
- * stimuli's arguments be sound. */
-static nm_status next_break(nm_run *r, double t, double *b, int *kink)
+/* The next breakpoint after t, and whether it is only a kink. */
+static double break_after(nm_run *r, double t, int *kink)
 {
-    *b = nm__delays_next_break(r->delays, r->model, &r->ev, t, kink);
+    double b = nm__delays_next_break(r->delays, r->model, &r->ev, t, kink);
     /* The explicit method's error test passes over a jump of the solution's
      * third or higher derivative in a step, but its quintic dense output,
      * and so the past, does not (measured on pendulum_reflex at rtol 1e-8:
@@ -828,17 +829,44 @@ static nm_status next_break(nm_run *r, double t, double *b, int *kink)
      * steps there make do without. */
     if (r->method == NM_METHOD_ERK) {
         double c = nm__delays_next_shifted_corner(r->delays, r->model, &r->ev, t);
-        if (c < *b && *b - c > 1e-12 * c) { /* (one at b itself: b's restart wins) */
-            *b = c;
+        if (c < b && b - c > 1e-12 * c) { /* (one at b itself: b's restart wins) */
+            b = c;
             *kink = 1;
         }
     }
+    return b;
+}
+
+/* The next breakpoint after t, checked: a model must move forward, and its
+ * stimuli's arguments be sound. */
+static nm_status next_break(nm_run *r, double t, double *b, int *kink)
+{
+    *b = break_after(r, t, kink);
     if (r->check.error[0] != '\0')
         return nm__fail(r->sim, NM_ERR_USAGE, "%s", r->check.error);
     if (isnan(*b) || *b <= t)
         return nm__fail(r->sim, NM_ERR_SOLVER,
                         "model error: next_break(t = %.17g) returned %.17g, not a later time", t, *b);
     return NM_OK;
+}
+
+/* The stop after the stop b (t_end at most; HUGE_VAL: none), which the
+ * one-step methods plan their steps to: the next breakpoint past b's
+ * rounding (two sources of one corner may differ by an ulp, and b's twin
+ * is visited as a breakpoint of its own, at no cost). Only a hint: its
+ * failures are left for next_break to report when the run gets there. */
+static double stop_after(nm_run *r, double b, double t_end)
+{
+    if (b >= t_end)
+        return HUGE_VAL;
+    int kink = 0;
+    double a = b;
+    for (int k = 0; k < 4 && !(a - b > 64.0 * DBL_EPSILON * fabs(b)); k++)
+        a = break_after(r, a, &kink);
+    if (r->check.error[0] != '\0' || !(a - b > 64.0 * DBL_EPSILON * fabs(b)))
+        a = HUGE_VAL;
+    r->check.error[0] = '\0';
+    return fmin(a, t_end);
 }
 
 /* Keep the polynomial of the step CVODE just accepted (exact delays). */
@@ -1120,7 +1148,7 @@ static nm_status integrate(nm_run *r, const nm_sink *sink, double t_end, double 
     if ((st = next_break(r, 0.0, &b, &kink)))
         return st;
     if (has_solver
-        && (st = set_stop_time(r, fmin(b, t_end))))
+        && (st = set_stop_time(r, fmin(b, t_end), stop_after(r, b, t_end))))
         return st;
 
     for (long k = 0;; k++) {
@@ -1153,7 +1181,7 @@ static nm_status integrate(nm_run *r, const nm_sink *sink, double t_end, double 
             if ((st = next_break(r, b, &b, &kink)))
                 return st;
             if (has_solver
-                && (st = set_stop_time(r, fmin(b, t_end))))
+                && (st = set_stop_time(r, fmin(b, t_end), stop_after(r, b, t_end))))
                 return st;
         }
 
@@ -1189,7 +1217,7 @@ static nm_status integrate(nm_run *r, const nm_sink *sink, double t_end, double 
                 b = t_stop;
                 kink = 0;
                 if (has_solver && b > tn
-                    && (st = set_stop_time(r, b)))
+                    && (st = set_stop_time(r, b, fmin(r->t_stop, t_end))))
                     return st;
             }
         }

@@ -21,6 +21,8 @@
 #include <arkode/arkode_erkstep.h>
 #include <cvode/cvode.h>
 #include <cvode/cvode_ls.h>
+#include <float.h>
+#include <math.h>
 #include <nvector/nvector_serial.h>
 #include <stdlib.h>
 #include <string.h>
@@ -71,6 +73,19 @@
 #define NM_ERK_RETRIES 10
 #define NM_ERK_RETRY_SHRINK 0.25
 
+/* The one-step methods' step-size controller: ARKODE's default (the PID
+ * controller of arkAdaptPID with its constants, arkode_adapt_impl.h, and
+ * its safety factor, which ARKODE applies to what the controller returns),
+ * then planned to the next stop (one_step_adapt). */
+#define NM_PID_K1 0.58
+#define NM_PID_K2 0.21
+#define NM_PID_K3 0.1
+#define NM_PID_TINY 1.0e-10
+#define NM_ARK_SAFETY 0.96
+/* A stop closer than this many of the controller's steps is reached in
+ * equal steps. */
+#define NM_PLAN_STEPS 4.0
+
 enum { C_STEPS, C_RHS, C_JAC, C_JAC_RHS, C_ERR, C_CONV, C_SETUPS, C_COUNT };
 
 struct nm_stepper {
@@ -92,6 +107,9 @@ struct nm_stepper {
     N_Vector y_acc;
     double t_acc;
     double h_max; /* the longest step asked for (0: none, ARKODE's way) */
+    /* The one-step methods: the stop time, and the stop after it (HUGE_VAL:
+     * none known), which their steps are planned to. */
+    double t_stop, t_after;
     double *poly;
     double *work; /* ERK: erk_hermite's divided differences and Newton form */
     nm_rhs_fn f;
@@ -156,12 +174,44 @@ const char *nm__ark_flag_name(int flag)
     }
 }
 
+/*
+ * The one-step methods' next step: ARKODE's own controller (its default
+ * PID, the same formula and constants), planned to the next stop. ARKODE
+ * takes the controller's steps towards a stop and clips the last one: on
+ * the He pair's noise (a stop every 0.5 ms) a 0.49 ms step and a 0.015 ms
+ * tail, whose tiny error then held the next steps short. Planned, a stop
+ * within NM_PLAN_STEPS steps is reached in equal steps, none longer than
+ * the controller's; a step that ends at a stop plans the stretch to the
+ * stop after it. Further from a stop the steps are ARKODE's own (ESDIRK's
+ * to the bit; ERK's without ARKODE's "fixed step bounds", which keep a
+ * step that would grow by less than 1.5x so that an implicit method keeps
+ * its Newton matrix, and would undo a plan: an explicit method has none).
+ */
+static int one_step_adapt(N_Vector y, double t, double h1, double h2, double h3, double e1,
+                          double e2, double e3, int q, int p, double *hnew, void *data)
+{
+    (void)y, (void)h2, (void)h3, (void)q;
+    const nm_stepper *s = data;
+    double k1 = -NM_PID_K1 / p, k2 = NM_PID_K2 / p, k3 = -NM_PID_K3 / p;
+    double h = h1 * pow(fmax(e1, NM_PID_TINY), k1) * pow(fmax(e2, NM_PID_TINY), k2)
+               * pow(fmax(e3, NM_PID_TINY), k3);
+    double stop = s->t_stop;
+    if (fabs(stop - t) <= 100.0 * DBL_EPSILON * (fabs(t) + fabs(h1)))
+        stop = s->t_after; /* (t: the end of the step, or its start if it failed) */
+    double left = stop - t, taken = h * NM_ARK_SAFETY;
+    if (left > 0.0 && left <= NM_PLAN_STEPS * taken)
+        h = left / ceil(left / taken) / NM_ARK_SAFETY;
+    *hnew = h;
+    return 0;
+}
+
 nm_stepper *nm__stepper_create(nm_method method, SUNContext ctx, nm_rhs_fn f, double t0, N_Vector y)
 {
     nm_stepper *s = calloc(1, sizeof *s);
     if (s == NULL)
         return NULL;
     s->method = method;
+    s->t_stop = s->t_after = HUGE_VAL;
     if (is_erk(s)) {
         size_t n = (size_t)N_VGetLength(y);
         s->mem = ERKStepCreate(f, t0, y, ctx);
@@ -186,14 +236,17 @@ nm_stepper *nm__stepper_create(nm_method method, SUNContext ctx, nm_rhs_fn f, do
         s->broken = 1;
         if (s->mem != NULL
             && (!ok || ERKStepSetTableNum(s->mem, NM_ERK_TABLE) != ARK_SUCCESS
-                || ERKStepSetInterpolantDegree(s->mem, NM_ERK_DEGREE) != ARK_SUCCESS))
+                || ERKStepSetInterpolantDegree(s->mem, NM_ERK_DEGREE) != ARK_SUCCESS
+                || ERKStepSetAdaptivityFn(s->mem, one_step_adapt, s) != ARK_SUCCESS
+                || ERKStepSetFixedStepBounds(s->mem, 1.0, 1.0) != ARK_SUCCESS))
             ERKStepFree(&s->mem);
     } else if (is_dirk(s)) {
         s->mem = ARKStepCreate(NULL, f, t0, y, ctx);
         if (s->mem != NULL
             && (ARKStepSetTableNum(s->mem, NM_DIRK_TABLE, ARKODE_ERK_NONE) != ARK_SUCCESS
                 || ARKStepSetInterpolantDegree(s->mem, NM_DIRK_DEGREE) != ARK_SUCCESS
-                || ARKStepSetPredictorMethod(s->mem, NM_DIRK_PREDICTOR) != ARK_SUCCESS))
+                || ARKStepSetPredictorMethod(s->mem, NM_DIRK_PREDICTOR) != ARK_SUCCESS
+                || ARKStepSetAdaptivityFn(s->mem, one_step_adapt, s) != ARK_SUCCESS))
             ARKStepFree(&s->mem);
     } else {
         s->mem = CVodeCreate(CV_BDF, ctx);
@@ -279,8 +332,10 @@ int nm__stepper_max_step(nm_stepper *s, double h)
     return is_dirk(s) ? ARKStepSetMaxStep(s->mem, h) : CVodeSetMaxStep(s->mem, h);
 }
 
-int nm__stepper_stop_time(nm_stepper *s, double t)
+int nm__stepper_stop_time(nm_stepper *s, double t, double after)
 {
+    s->t_stop = t;
+    s->t_after = after;
     if (is_erk(s))
         return ERKStepSetStopTime(s->mem, t);
     return is_dirk(s) ? ARKStepSetStopTime(s->mem, t) : CVodeSetStopTime(s->mem, t);
