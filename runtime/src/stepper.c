@@ -73,15 +73,30 @@
 #define NM_ERK_RETRIES 10
 #define NM_ERK_RETRY_SHRINK 0.25
 
-/* The one-step methods' step-size controller: ARKODE's default (the PID
- * controller of arkAdaptPID with its constants, arkode_adapt_impl.h, and
- * its safety factor, which ARKODE applies to what the controller returns),
- * then planned to the next stop (one_step_adapt). */
-#define NM_PID_K1 0.58
-#define NM_PID_K2 0.21
-#define NM_PID_K3 0.1
-#define NM_PID_TINY 1.0e-10
-#define NM_ARK_SAFETY 0.96
+/* The one-step methods' step-size controllers: ARKODE's defaults, then
+ * planned to the next stop (one_step_adapt). ESDIRK: ARKStep's PID
+ * controller (arkAdaptPID) with arkSetDefaults' constants; ERK: ERKStep's
+ * PI controller (arkAdaptPI) with ERKStepSetDefaults' own. The safety
+ * factor is ARKODE's too: it applies it to what the controller returns. */
+#define NM_DIRK_PID_K1 0.58
+#define NM_DIRK_PID_K2 0.21
+#define NM_DIRK_PID_K3 0.1
+#define NM_DIRK_SAFETY 0.96
+#define NM_DIRK_BIAS 1.5
+#define NM_ERK_PI_K1 0.8
+#define NM_ERK_PI_K2 0.31
+#define NM_ERK_SAFETY 0.99
+#define NM_ERK_BIAS 1.2
+#define NM_ADAPT_TINY 1.0e-10
+/* ARKODE's "fixed step bounds" (its defaults, for both methods): a passed
+ * step whose successor would be 1-1.5x as long is kept as it is (for an
+ * implicit method's Newton matrix). one_step_adapt applies them where it
+ * does not plan, nor did for the last step: applied to a planned step they
+ * held it short (the He pair's drive_noise: 58,332 steps instead of
+ * 43,423), and ARKODE's own would undo a plan. ARKODE's are set to keep
+ * only a step within rounding of the last. */
+#define NM_KEEP_LOW 1.0
+#define NM_KEEP_HIGH 1.5
 /* A stop closer than this many of the controller's steps is reached in
  * equal steps. */
 #define NM_PLAN_STEPS 4.0
@@ -110,6 +125,7 @@ struct nm_stepper {
     /* The one-step methods: the stop time, and the stop after it (HUGE_VAL:
      * none known), which their steps are planned to. */
     double t_stop, t_after;
+    int planned; /* the last step the controller gave was planned */
     double *poly;
     double *work; /* ERK: erk_hermite's divided differences and Newton form */
     nm_rhs_fn f;
@@ -175,32 +191,48 @@ const char *nm__ark_flag_name(int flag)
 }
 
 /*
- * The one-step methods' next step: ARKODE's own controller (its default
- * PID, the same formula and constants), planned to the next stop. ARKODE
+ * The one-step methods' next step: ARKODE's own controller (the same
+ * formula and constants as its default), planned to the next stop. ARKODE
  * takes the controller's steps towards a stop and clips the last one: on
  * the He pair's noise (a stop every 0.5 ms) a 0.49 ms step and a 0.015 ms
  * tail, whose tiny error then held the next steps short. Planned, a stop
  * within NM_PLAN_STEPS steps is reached in equal steps, none longer than
  * the controller's; a step that ends at a stop plans the stretch to the
- * stop after it. Further from a stop the steps are ARKODE's own (ESDIRK's
- * to the bit; ERK's without ARKODE's "fixed step bounds", which keep a
- * step that would grow by less than 1.5x so that an implicit method keeps
- * its Newton matrix, and would undo a plan: an explicit method has none).
+ * stop after it. Further from a stop the steps are ARKODE's own, its fixed
+ * step bounds (NM_KEEP_LOW, NM_KEEP_HIGH) included.
  */
 static int one_step_adapt(N_Vector y, double t, double h1, double h2, double h3, double e1,
                           double e2, double e3, int q, int p, double *hnew, void *data)
 {
     (void)y, (void)h2, (void)h3, (void)q;
-    const nm_stepper *s = data;
-    double k1 = -NM_PID_K1 / p, k2 = NM_PID_K2 / p, k3 = -NM_PID_K3 / p;
-    double h = h1 * pow(fmax(e1, NM_PID_TINY), k1) * pow(fmax(e2, NM_PID_TINY), k2)
-               * pow(fmax(e3, NM_PID_TINY), k3);
+    nm_stepper *s = data;
+    double h, safety, bias;
+    if (is_erk(s)) {
+        double k1 = -NM_ERK_PI_K1 / p, k2 = NM_ERK_PI_K2 / p;
+        h = h1 * pow(fmax(e1, NM_ADAPT_TINY), k1) * pow(fmax(e2, NM_ADAPT_TINY), k2);
+        safety = NM_ERK_SAFETY;
+        bias = NM_ERK_BIAS;
+    } else {
+        double k1 = -NM_DIRK_PID_K1 / p, k2 = NM_DIRK_PID_K2 / p, k3 = -NM_DIRK_PID_K3 / p;
+        h = h1 * pow(fmax(e1, NM_ADAPT_TINY), k1) * pow(fmax(e2, NM_ADAPT_TINY), k2)
+            * pow(fmax(e3, NM_ADAPT_TINY), k3);
+        safety = NM_DIRK_SAFETY;
+        bias = NM_DIRK_BIAS;
+    }
     double stop = s->t_stop;
     if (fabs(stop - t) <= 100.0 * DBL_EPSILON * (fabs(t) + fabs(h1)))
         stop = s->t_after; /* (t: the end of the step, or its start if it failed) */
-    double left = stop - t, taken = h * NM_ARK_SAFETY;
-    if (left > 0.0 && left <= NM_PLAN_STEPS * taken)
-        h = left / ceil(left / taken) / NM_ARK_SAFETY;
+    double left = stop - t, taken = h * safety;
+    int plan = left > 0.0 && left <= NM_PLAN_STEPS * taken;
+    if (plan) {
+        h = left / ceil(left / taken) / safety;
+    } else if (!s->planned && e1 <= bias && h * safety > h1 * NM_KEEP_LOW
+               && h * safety < h1 * NM_KEEP_HIGH * 1.000001) {
+        /* (e1 is the biased error: the step passed if e1 <= bias; 1.000001
+         * is ARKODE's ONEPSM) */
+        h = h1 / safety;
+    }
+    s->planned = plan;
     *hnew = h;
     return 0;
 }
@@ -246,7 +278,8 @@ nm_stepper *nm__stepper_create(nm_method method, SUNContext ctx, nm_rhs_fn f, do
             && (ARKStepSetTableNum(s->mem, NM_DIRK_TABLE, ARKODE_ERK_NONE) != ARK_SUCCESS
                 || ARKStepSetInterpolantDegree(s->mem, NM_DIRK_DEGREE) != ARK_SUCCESS
                 || ARKStepSetPredictorMethod(s->mem, NM_DIRK_PREDICTOR) != ARK_SUCCESS
-                || ARKStepSetAdaptivityFn(s->mem, one_step_adapt, s) != ARK_SUCCESS))
+                || ARKStepSetAdaptivityFn(s->mem, one_step_adapt, s) != ARK_SUCCESS
+                || ARKStepSetFixedStepBounds(s->mem, 1.0, 1.0) != ARK_SUCCESS))
             ARKStepFree(&s->mem);
     } else {
         s->mem = CVodeCreate(CV_BDF, ctx);

@@ -35,6 +35,7 @@ nm_add_runtime_test(test_csv test_csv.c)
 nm_add_runtime_test(test_cli test_cli.c)
 nm_add_runtime_test(test_harness_fails test_harness_fails.c WILL_FAIL)
 nm_add_runtime_test(test_delays test_delays.c)
+nm_add_runtime_test(test_stepper test_stepper.c)
 nm_add_runtime_test(test_special test_special.c)
 nm_add_runtime_test(test_powi test_powi.c)
 # The LCM sink over memq:// and its event log. The test listens and sends

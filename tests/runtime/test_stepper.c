@@ -1,0 +1,106 @@
+/*
+ * The time stepper (stepper.c) on its own: the one-step methods reach each
+ * stop in steps of about one size, not the controller's steps and a
+ * clipped tail, and the stretch after a stop starts from a step of that size.
+ */
+#include "test_util.h"
+
+#include <nvector/nvector_serial.h>
+#include <sundials/sundials_context.h>
+#include <sunlinsol/sunlinsol_dense.h>
+#include <sunmatrix/sunmatrix_dense.h>
+
+#include "../../runtime/src/nm_internal.h"
+
+/* x' = v, v' = -x: x = cos t from (1, 0). */
+static int oscillator(sunrealtype t, N_Vector y, N_Vector ydot, void *data)
+{
+    (void)t;
+    (void)data;
+    double *x = N_VGetArrayPointer(y), *dx = N_VGetArrayPointer(ydot);
+    dx[0] = x[1];
+    dx[1] = -x[0];
+    return 0;
+}
+
+static void no_errors(int code, const char *module, const char *function, char *msg, void *data)
+{
+    (void)code, (void)module, (void)function, (void)msg, (void)data;
+}
+
+/* Stops every 0.3 s to 1.5 s, without restarts (as at a kink): no step is
+ * under half the one before it, and none that ends at a stop under 3/4 of
+ * it (ARKODE's own plan, the controller's steps and a clipped tail: 0.043 s
+ * after 0.081 s with ERK, 0.027 s after 0.136 s with ESDIRK). */
+static void reaches_stops_in_equal_steps(nm_method method)
+{
+    SUNContext ctx = NULL;
+    assert_int_equal(SUNContext_Create(NULL, &ctx), 0);
+    N_Vector y = N_VNew_Serial(2, ctx), atol = N_VClone(y);
+    N_VGetArrayPointer(y)[0] = 1.0;
+    N_VGetArrayPointer(y)[1] = 0.0;
+    N_VConst(1e-9, atol);
+    SUNMatrix A = method == NM_METHOD_DIRK ? SUNDenseMatrix(2, 2, ctx) : NULL;
+    SUNLinearSolver LS = A != NULL ? SUNLinSol_Dense(y, A, ctx) : NULL;
+    nm_stepper *s = nm__stepper_create(method, ctx, oscillator, 0.0, y);
+    assert_non_null(s);
+    assert_int_equal(nm__stepper_setup(s, NULL, 1e-6, atol, LS, A, 10000, 20, no_errors), 0);
+
+    const double every = 0.3, t_end = 1.5;
+    double t = 0.0, stop = every, h_last = 0.0, sizes[256];
+    int n = 0, stretches = 0;
+    assert_int_equal(nm__stepper_stop_time(s, stop, 2.0 * every), 0);
+    while (t < t_end) {
+        double tret = t;
+        int rc = nm__stepper_evolve(s, stop, y, &tret, 1);
+        assert_true(rc >= 0);
+        double h = tret - t;
+        if (h_last > 0.0 && !(h >= 0.5 * h_last))
+            fail_msg("a step of %.3g s after one of %.3g s at t = %.6f", h, h_last, tret);
+        assert_true(n < 256);
+        sizes[n++] = h;
+        h_last = h;
+        t = tret;
+        if (fabs(t - stop) <= 1e-12) {
+            if (n > 1 && !(sizes[n - 1] >= 0.75 * sizes[n - 2]))
+                fail_msg("stretch to %.1f s (%d steps): the last two are %.17g and %.17g s",
+                         stop, n, sizes[n - 2], sizes[n - 1]);
+            stretches += n > 1; /* (a stretch of one step proves nothing) */
+            n = 0;
+            stop += every;
+            assert_int_equal(nm__stepper_stop_time(s, stop, stop + every), 0);
+        }
+    }
+    assert_true(stretches >= 4);
+    assert_near(N_VGetArrayPointer(y)[0], cos(t_end), 1e-5);
+
+    nm__stepper_free(&s);
+    if (LS != NULL)
+        SUNLinSolFree(LS);
+    if (A != NULL)
+        SUNMatDestroy(A);
+    N_VDestroy(atol);
+    N_VDestroy(y);
+    SUNContext_Free(&ctx);
+}
+
+static void erk_reaches_stops_in_equal_steps(void **state)
+{
+    (void)state;
+    reaches_stops_in_equal_steps(NM_METHOD_ERK);
+}
+
+static void dirk_reaches_stops_in_equal_steps(void **state)
+{
+    (void)state;
+    reaches_stops_in_equal_steps(NM_METHOD_DIRK);
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(erk_reaches_stops_in_equal_steps),
+        cmocka_unit_test(dirk_reaches_stops_in_equal_steps),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}
