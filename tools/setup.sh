@@ -12,9 +12,13 @@ repo=$(cd "$(dirname "$0")/.." && pwd)
 # (tools/build_sundials.sh); iproute2: `ip`, which the live test needs
 # inside its network namespace;
 # openjdk-17-jdk-headless: javac and java, with which a test decodes the
-# per-model LCM frames as lcm-spy (Java) would.
+# per-model LCM frames as lcm-spy (Java) would;
+# libopenblas0-pthread: Debian's optimised BLAS and LAPACK, which LAPACKE
+# then calls (Debian's alternatives rank it above the reference build that
+# liblapacke-dev brings): the stance model's MRE evaluations (dgeev at
+# N = 69) ran 1,145-1,197/s with the reference build, 1,535-1,589/s with it.
 debs=(build-essential cmake pkg-config python3 python3-venv python3-pip
-      libsundials-dev libsuitesparse-dev libnlopt-dev liblapacke-dev libcmocka-dev
+      libsundials-dev libsuitesparse-dev libnlopt-dev liblapacke-dev libopenblas0-pthread libcmocka-dev
       liblcm-dev liblcm-bin libglib2.0-dev libjansson-dev libgsl-dev libdouble-conversion-dev
       dpkg-dev xz-utils debian-archive-keyring iproute2 openjdk-17-jdk-headless)
 missing=()
