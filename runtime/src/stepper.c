@@ -62,6 +62,9 @@
  */
 #define NM_ERK_POINTS 3
 #define NM_ERK_COEFS 6
+/* Dormand-Prince's stages after the first (whose right-hand side is the
+ * last step's last), at c = 1/5, 3/10, 4/5, 8/9, 1, 1. */
+#define NM_ERK_STAGES 6
 /* ARKODE's own: cubic, as its default (degree 4 for this table) would
  * evaluate a right-hand side inside the step at every GetDky. */
 #define NM_ERK_DEGREE 3
@@ -131,6 +134,12 @@ struct nm_stepper {
     nm_rhs_fn f;
     void *user_data;
     long inner_rhs;
+    /* ERK, the first step after a stop: the right-hand sides of its stages
+     * as ERKStep evaluates them (erk_rhs), the last NM_ERK_STAGES calls in
+     * a ring (n_stage calls so far, next: the slot for the next call). */
+    int capture, n_stage, next_stage;
+    double t_stage[NM_ERK_STAGES];
+    N_Vector k_stage[NM_ERK_STAGES];
 };
 
 static int is_dirk(const nm_stepper *s)
@@ -237,6 +246,21 @@ static int one_step_adapt(N_Vector y, double t, double h1, double h2, double h3,
     return 0;
 }
 
+/* ERKStep's right-hand side: the run's, and for the first step after a
+ * stop each call's f kept (erk_first takes the step's stages from it). */
+static int erk_rhs(sunrealtype t, N_Vector y, N_Vector ydot, void *data)
+{
+    nm_stepper *s = data;
+    int rc = s->f(t, y, ydot, s->user_data);
+    if (s->capture && rc == 0) {
+        N_VScale(1.0, ydot, s->k_stage[s->next_stage]);
+        s->t_stage[s->next_stage] = t;
+        s->next_stage = (s->next_stage + 1) % NM_ERK_STAGES;
+        s->n_stage++;
+    }
+    return rc;
+}
+
 nm_stepper *nm__stepper_create(nm_method method, SUNContext ctx, nm_rhs_fn f, double t0, N_Vector y)
 {
     nm_stepper *s = calloc(1, sizeof *s);
@@ -246,7 +270,7 @@ nm_stepper *nm__stepper_create(nm_method method, SUNContext ctx, nm_rhs_fn f, do
     s->t_stop = s->t_after = HUGE_VAL;
     if (is_erk(s)) {
         size_t n = (size_t)N_VGetLength(y);
-        s->mem = ERKStepCreate(f, t0, y, ctx);
+        s->mem = ERKStepCreate(erk_rhs, t0, y, ctx);
         s->poly = malloc((n > 0 ? n : 1) * NM_ERK_COEFS * sizeof *s->poly);
         s->work = malloc((n > 0 ? n : 1) * 4 * NM_ERK_POINTS * sizeof *s->work);
         s->y_in = N_VClone(y);
@@ -255,6 +279,8 @@ nm_stepper *nm__stepper_create(nm_method method, SUNContext ctx, nm_rhs_fn f, do
         s->y_acc = N_VClone(y);
         int ok = s->poly != NULL && s->work != NULL && s->y_in != NULL && s->f_in[0] != NULL
                  && s->f_in[1] != NULL && s->y_acc != NULL;
+        for (int k = 0; k < NM_ERK_STAGES; k++)
+            ok = ok && (s->k_stage[k] = N_VClone(y)) != NULL;
         if (ok) {
             N_VScale(1.0, y, s->y_acc);
             s->t_acc = t0;
@@ -303,11 +329,14 @@ void nm__stepper_free(nm_stepper **s)
         ARKStepFree(&(*s)->mem);
     else
         CVodeFree(&(*s)->mem);
-    N_Vector v[2 * NM_ERK_POINTS + 4] = {(*s)->y_in, (*s)->f_in[0], (*s)->f_in[1], (*s)->y_acc};
+    N_Vector v[2 * NM_ERK_POINTS + 4 + NM_ERK_STAGES] = {(*s)->y_in, (*s)->f_in[0],
+                                                          (*s)->f_in[1], (*s)->y_acc};
     for (int k = 0; k < NM_ERK_POINTS; k++) {
         v[4 + 2 * k] = (*s)->y_pts[k];
         v[5 + 2 * k] = (*s)->f_pts[k];
     }
+    for (int k = 0; k < NM_ERK_STAGES; k++)
+        v[4 + 2 * NM_ERK_POINTS + k] = (*s)->k_stage[k];
     for (size_t k = 0; k < sizeof v / sizeof v[0]; k++)
         if (v[k] != NULL)
             N_VDestroy(v[k]);
@@ -325,7 +354,7 @@ int nm__stepper_setup(nm_stepper *s, void *user_data, double rtol, N_Vector abst
     if (is_erk(s)) {
         s->user_data = user_data;
         if ((rc = ERKStepSetErrHandlerFn(s->mem, on_error, user_data)) != ARK_SUCCESS
-            || (rc = ERKStepSetUserData(s->mem, user_data)) != ARK_SUCCESS
+            || (rc = ERKStepSetUserData(s->mem, s)) != ARK_SUCCESS /* (erk_rhs) */
             || (rc = ERKStepSVtolerances(s->mem, rtol, abstol)) != ARK_SUCCESS
             || (rc = ERKStepSetMaxNumSteps(s->mem, max_steps)) != ARK_SUCCESS)
             return rc;
@@ -451,12 +480,49 @@ static void erk_eval(const nm_stepper *s, double t, int k, N_Vector out)
     }
 }
 
+/* Dormand-Prince's continuous extension of order 4 from its seven stages
+ * (Shampine 1986; Hairer, Norsett and Wanner, Solving ODEs I, II.6; the
+ * coefficients as SciPy's RK45 gives them): y(t0 + s h) = y0 + h sum_i
+ * k_i sum_j P[i][j] s^(j + 1); and the stages' nodes after the first. */
+static const double erk_dense[NM_ERK_STAGES + 1][4] = {
+    {1, -8048581381.0 / 2820520608, 8663915743.0 / 2820520608, -12715105075.0 / 11282082432},
+    {0, 0, 0, 0},
+    {0, 131558114200.0 / 32700410799, -68118460800.0 / 10900136933, 87487479700.0 / 32700410799},
+    {0, -1754552775.0 / 470086768, 14199869525.0 / 1410260304, -10690763975.0 / 1880347072},
+    {0, 127303824393.0 / 49829197408, -318862633887.0 / 49829197408,
+     701980252875.0 / 199316789632},
+    {0, -282668133.0 / 205662961, 2019193451.0 / 616988883, -1453857185.0 / 822651844},
+    {0, 40617522.0 / 29380423, -110615467.0 / 29380423, 69997945.0 / 29380423},
+};
+static const double erk_nodes[NM_ERK_STAGES] = {1.0 / 5, 3.0 / 10, 4.0 / 5, 8.0 / 9, 1.0, 1.0};
+
+/* The stages' right-hand sides of the step from t0 over h, oldest first
+ * (k[0] the step's second stage), if erk_rhs kept all of them: its last
+ * NM_ERK_STAGES calls, at the stages' times (a failed attempt's come
+ * before them). */
+static int erk_stages(const nm_stepper *s, double t0, double h, N_Vector k[NM_ERK_STAGES])
+{
+    if (s->n_stage < NM_ERK_STAGES)
+        return 0;
+    double tol = 64.0 * DBL_EPSILON * (fabs(t0) + fabs(h));
+    for (int i = 0; i < NM_ERK_STAGES; i++) {
+        int slot = (s->next_stage + i) % NM_ERK_STAGES;
+        if (!(fabs(s->t_stage[slot] - (t0 + erk_nodes[i] * h)) <= tol))
+            return 0;
+        k[i] = s->k_stage[slot];
+    }
+    return 1;
+}
+
 /*
  * The first step's quintic: y and y' at both ends and y' at s = 1/3 and
- * 2/3, evaluated at the cubic's y there, then once more at the quintic's
- * (the second round takes its error from O(h^5) to O(h^6)). W maps (y0,
- * h y0', y1, h y1', h y'(1/3), h y'(2/3)) to the coefficients in s. A
- * right-hand side that fails keeps the polynomial of the round before.
+ * 2/3. There y is Dormand-Prince's own continuous extension (error O(h^5))
+ * from the step's stages, so that y' is evaluated once (the quintic's
+ * error O(h^6)); without the stages, at the cubic's y, then once more at
+ * the quintic's (the second round takes its error from O(h^5) to O(h^6)).
+ * W maps (y0, h y0', y1, h y1', h y'(1/3), h y'(2/3)) to the coefficients
+ * in s. A right-hand side that fails keeps the polynomial of the round
+ * before.
  */
 static void erk_first(nm_stepper *s)
 {
@@ -471,10 +537,31 @@ static void erk_first(nm_stepper *s)
     erk_hermite(s, 2);
     sunindextype len = N_VGetLength(s->y_in);
     double h = s->h_poly;
-    for (int round = 0; round < 2; round++) {
+    N_Vector k[NM_ERK_STAGES + 1];
+    int staged = erk_stages(s, s->t_poly, h, k + 1);
+    k[0] = s->f_pts[0];
+    for (int round = staged; round < 2; round++) {
         for (int q = 0; q < 2; q++) {
             double t = s->t_poly + h * (q + 1) / 3.0;
-            erk_eval(s, t, 0, s->y_in);
+            if (round == 0) {
+                erk_eval(s, t, 0, s->y_in);
+            } else if (staged) {
+                double x = (q + 1) / 3.0, w[NM_ERK_STAGES + 1];
+                for (int i = 0; i <= NM_ERK_STAGES; i++) {
+                    const double *P = erk_dense[i];
+                    w[i] = h * x * (P[0] + x * (P[1] + x * (P[2] + x * P[3])));
+                }
+                double *yi = N_VGetArrayPointer(s->y_in);
+                const double *y0 = N_VGetArrayPointer(s->y_pts[0]);
+                for (sunindextype j = 0; j < len; j++) {
+                    double v = y0[j];
+                    for (int i = 0; i <= NM_ERK_STAGES; i++)
+                        v += w[i] * NV_Ith_S(k[i], j);
+                    yi[j] = v;
+                }
+            } else {
+                erk_eval(s, t, 0, s->y_in);
+            }
             s->inner_rhs++;
             if (s->f(t, s->y_in, s->f_in[q], s->user_data) != 0)
                 return;
@@ -540,6 +627,8 @@ static int erk_keep(nm_stepper *s, double t)
 int nm__stepper_evolve(nm_stepper *s, double tout, N_Vector y, double *tret, int one_step)
 {
     if (is_erk(s)) {
+        s->capture = s->broken;
+        s->n_stage = s->next_stage = 0;
         int rc = ERKStepEvolve(s->mem, tout, y, tret, one_step ? ARK_ONE_STEP : ARK_NORMAL);
         int retried = 0;
         for (; one_step && rc == ARK_UNREC_RHSFUNC_ERR && retried < NM_ERK_RETRIES; retried++) {

@@ -12,11 +12,14 @@
 
 #include "../../runtime/src/nm_internal.h"
 
+static long n_rhs; /* calls of oscillator() */
+
 /* x' = v, v' = -x: x = cos t from (1, 0). */
 static int oscillator(sunrealtype t, N_Vector y, N_Vector ydot, void *data)
 {
     (void)t;
     (void)data;
+    n_rhs++;
     double *x = N_VGetArrayPointer(y), *dx = N_VGetArrayPointer(ydot);
     dx[0] = x[1];
     dx[1] = -x[0];
@@ -84,6 +87,63 @@ static void reaches_stops_in_equal_steps(nm_method method)
     SUNContext_Free(&ctx);
 }
 
+/* ERK's first step after a stop: its past (the quintic the delay line and
+ * the samples read) from the step's own stages and 2 right-hand sides,
+ * where it took 4 (rtol 1e-8, stops every 0.25 s without restarts). Each
+ * first step's middle is as close to cos t as its ends are (measured 1.01x
+ * the larger end's error; bound 2x). */
+static void erk_first_step_takes_its_stages(void **state)
+{
+    (void)state;
+    SUNContext ctx = NULL;
+    assert_int_equal(SUNContext_Create(NULL, &ctx), 0);
+    N_Vector y = N_VNew_Serial(2, ctx), atol = N_VClone(y), mid = N_VClone(y);
+    N_VGetArrayPointer(y)[0] = 1.0;
+    N_VGetArrayPointer(y)[1] = 0.0;
+    N_VConst(1e-11, atol);
+    nm_stepper *s = nm__stepper_create(NM_METHOD_ERK, ctx, oscillator, 0.0, y);
+    assert_non_null(s);
+    assert_int_equal(nm__stepper_setup(s, NULL, 1e-8, atol, NULL, NULL, 10000, 20, no_errors), 0);
+    n_rhs = 0;
+    const double every = 0.25, t_end = 2.0;
+    double t = 0.0, stop = every, worst = 0.0;
+    int firsts = 1, first = 1;
+    assert_int_equal(nm__stepper_stop_time(s, stop, 2.0 * every), 0);
+    while (t < t_end) {
+        double tret = t, e0 = fabs(N_VGetArrayPointer(y)[0] - cos(t));
+        assert_true(nm__stepper_evolve(s, stop, y, &tret, 1) >= 0);
+        if (first) {
+            double e1 = fabs(N_VGetArrayPointer(y)[0] - cos(tret)), tm = 0.5 * (t + tret);
+            assert_int_equal(nm__stepper_dky(s, tm, 0, mid), 0);
+            worst = fmax(worst, fabs(N_VGetArrayPointer(mid)[0] - cos(tm)) / fmax(e0, e1));
+        }
+        first = 0;
+        t = tret;
+        if (fabs(t - stop) <= 1e-12) {
+            stop += every;
+            assert_int_equal(nm__stepper_stop_time(s, stop, stop + every), 0);
+            firsts += t < t_end;
+            first = 1;
+        }
+    }
+    nm_stats st;
+    memset(&st, 0, sizeof st);
+    nm__stepper_counts(s, &st);
+    /* 6 a step attempt, 2 for each first step, and ERKStep's own start (f
+     * at t = 0 and its initial step's estimate: 3 measured); 4 for each
+     * first step would be 16 more */
+    assert_int_equal(st.rhs, n_rhs);
+    assert_true(n_rhs >= 6 * (st.steps + st.err_fails) + 2 * firsts);
+    assert_true(n_rhs <= 6 * (st.steps + st.err_fails) + 2 * firsts + 4);
+    if (!(worst <= 2.0))
+        fail_msg("a first step's middle is %.3g times its ends' error", worst);
+    nm__stepper_free(&s);
+    N_VDestroy(mid);
+    N_VDestroy(atol);
+    N_VDestroy(y);
+    SUNContext_Free(&ctx);
+}
+
 static void erk_reaches_stops_in_equal_steps(void **state)
 {
     (void)state;
@@ -101,6 +161,7 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(erk_reaches_stops_in_equal_steps),
         cmocka_unit_test(dirk_reaches_stops_in_equal_steps),
+        cmocka_unit_test(erk_first_step_takes_its_stages),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
