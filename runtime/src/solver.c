@@ -62,6 +62,12 @@ typedef struct nm_run {
     double t_min_delay;        /* the shortest positive delay (exact mode), else HUGE_VAL */
     double reach;              /* how far a step may extrapolate the past (control_reach) */
     double t_stop, t_after;    /* the stepper's stop time, and the one after it */
+    /* break_after's last answers (stop_after asks ahead what next_break
+     * asks next): after brk_t[k], brk_b[k], a kink if brk_kink[k]; live
+     * changes clear them (brk_n = 0). */
+    int brk_n, brk_next;
+    double brk_t[2], brk_b[2];
+    int brk_kink[2];
     nm_method method;          /* the stepper chosen for this run (choose_method) */
     /* SUNDIALS objects, created in this order and freed in reverse. */
     SUNContext ctx;
@@ -821,6 +827,11 @@ static nm_status run_alloc(nm_run *r)
 /* The next breakpoint after t, and whether it is only a kink. */
 static double break_after(nm_run *r, double t, int *kink)
 {
+    for (int k = 0; k < r->brk_n; k++)
+        if (r->brk_t[k] == t) {
+            *kink = r->brk_kink[k];
+            return r->brk_b[k];
+        }
     double b = nm__delays_next_break(r->delays, r->model, &r->ev, t, kink);
     /* The explicit method's error test passes over a jump of the solution's
      * third or higher derivative in a step, but its quintic dense output,
@@ -833,6 +844,14 @@ static double break_after(nm_run *r, double t, int *kink)
             b = c;
             *kink = 1;
         }
+    }
+    if (r->check.error[0] == '\0') { /* (a failure is found again, and reported) */
+        int k = r->brk_next;
+        r->brk_t[k] = t;
+        r->brk_b[k] = b;
+        r->brk_kink[k] = *kink;
+        r->brk_next = 1 - k;
+        r->brk_n += r->brk_n < 2;
     }
     return b;
 }
@@ -1011,6 +1030,7 @@ static nm_status live_apply(nm_run *r, double t)
     const nm_model *m = r->model;
     const double *x = r->y ? N_VGetArrayPointer(r->y) : NULL;
     r->live_waiting = 0;
+    r->brk_n = 0; /* (the stimuli may change) */
     nm__delays_bind(r->delays, x);
     if (m->signals_at != NULL)
         m->signals_at(&r->ev, t, x, r->signals);
