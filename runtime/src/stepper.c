@@ -56,9 +56,9 @@
  * evaluation. Within a run of steps: the Hermite polynomial through y and
  * y' at the ends of the last two steps, no right-hand sides. The first step
  * after a restart or stop has no step before it: y and y' at its ends and
- * y' at 1/3 and 2/3 of it (4 right-hand sides: at the cubic's y there,
- * then again at the quintic's). y and y' at a step's ends come from
- * ARKODE's cubic Hermite there, which holds them exactly.
+ * y' at 1/3 and 2/3 of it (2 right-hand sides, at y from the step's own
+ * stages; erk_first). y and y' at a step's ends come from ARKODE's cubic
+ * Hermite there, which holds them exactly.
  */
 #define NM_ERK_POINTS 3
 #define NM_ERK_COEFS 6

@@ -84,8 +84,8 @@ def test_oscillator_matches_its_closed_form_in_fewer_steps_than_bdf(sim):
 def test_stats_count_no_jacobian_and_no_linear_solve():
     """The pendulum's push (restarts at its edges, stops at the edges and
     the history's start shifted by the delays): right-hand sides are 6 a
-    step, and 4 for the first step after each restart or stop (measured
-    575 in 81 steps, 3 restarts)."""
+    step, and 2 for the first step after each restart or stop (4 where
+    its stages are not at hand; measured 549 in 81 steps, 3 restarts)."""
     sim = Simulator(REPO / "models" / "examples" / "pendulum_reflex.nm",
                     experiment="push_recovery")
     sim.method("erk")
