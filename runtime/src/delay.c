@@ -26,6 +26,7 @@
  * (sigma = sT, whose coefficients stay within a few decades for N <= 8) and
  * started at the steady state of the history value.
  */
+#include <float.h>
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -92,6 +93,12 @@ struct nm_delay_line {
     int n_shift;
     double *shift;
     unsigned char *shift_kink;
+    /* nm__delays_next_shifted_corner's last answer for each shift (the
+     * next corner past the query, shifted), valid for later queries before
+     * it while no live change came (live counts them: nm__delays_changed);
+     * corner_t: the last query (NaN: none). */
+    double *corner_b, corner_t;
+    unsigned long live, corner_live;
     int *inner_first;           /* nd: the delays, each after those nested in it */
     /* Padé mode. */
     int order;
@@ -160,7 +167,9 @@ static int build_shifts(nm_delay_line *L, double t_end)
     double *distinct = malloc((size_t)L->nd * sizeof *distinct);
     L->shift = malloc(NM_DELAY_MAX_BREAKS * sizeof *L->shift);
     L->shift_kink = malloc(NM_DELAY_MAX_BREAKS);
-    if (distinct == NULL || L->shift == NULL || L->shift_kink == NULL) {
+    L->corner_b = malloc(NM_DELAY_MAX_BREAKS * sizeof *L->corner_b);
+    L->corner_t = NAN;
+    if (distinct == NULL || L->shift == NULL || L->shift_kink == NULL || L->corner_b == NULL) {
         free(distinct);
         return -1;
     }
@@ -426,6 +435,7 @@ void nm__delays_free(nm_delay_line *L)
     free(L->t_step);
     free(L->shift_kink);
     free(L->shift);
+    free(L->corner_b);
     free(L->scratch);
     free(L->pert);
     free(L->read_list);
@@ -907,24 +917,36 @@ double nm__delays_next_break(const nm_delay_line *L, const nm_model *m, const nm
     return best;
 }
 
-double nm__delays_next_shifted_corner(const nm_delay_line *L, const nm_model *m,
-                                      const nm_eval *ev, double t)
+double nm__delays_next_shifted_corner(nm_delay_line *L, const nm_model *m, const nm_eval *ev,
+                                      double t)
 {
     double best = HUGE_VAL;
     if (L == NULL || L->mode != NM_DELAY_EXACT || m->next_break == NULL)
         return best;
+    /* Each shift's answer holds until the query passes it: the stimuli's
+     * next corner after t - shift is the same for every t before it (a
+     * margin of rounding asks again). A query before the last, or after a
+     * live change, asks them all. */
+    int all = !(t >= L->corner_t) || L->corner_live != L->live;
+    double margin = 64.0 * DBL_EPSILON * fabs(t);
     for (int k = 0; k < L->n_shift; k++) {
-        double b = m->next_break(ev, t - L->shift[k]) + L->shift[k];
+        double b = L->corner_b[k];
+        if (all || !(b > t + margin))
+            b = L->corner_b[k] = m->next_break(ev, t - L->shift[k]) + L->shift[k];
         if (b > t && b < best)
             best = b;
     }
+    L->corner_t = t;
+    L->corner_live = L->live;
     return best;
 }
 
 void nm__delays_changed(nm_delay_line *L)
 {
-    if (L != NULL)
+    if (L != NULL) {
         L->gen++;
+        L->live++;
+    }
 }
 
 void nm__delays_without_history(nm_delay_line *L)

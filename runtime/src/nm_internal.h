@@ -449,8 +449,8 @@ double nm__delays_next_break(const nm_delay_line *L, const nm_model *m, const nm
  * acts on the states (a pulse on a derivative) reaches the right-hand
  * side's derivatives through the delays, a kink. Only the explicit
  * method stops there (solver.c, next_break). */
-double nm__delays_next_shifted_corner(const nm_delay_line *L, const nm_model *m,
-                                      const nm_eval *ev, double t);
+double nm__delays_next_shifted_corner(nm_delay_line *L, const nm_model *m, const nm_eval *ev,
+                                      double t);
 
 /* cli.c: print "error: ..." (one line) to stderr; returns code (the exit status). */
 int nm__cli_error(int code, const char *fmt, ...)
