@@ -326,6 +326,11 @@ int nm__stepper_stop_time(nm_stepper *s, double t, double after);
 /* To tout (one_step: one step towards it). */
 int nm__stepper_evolve(nm_stepper *s, double tout, N_Vector y, double *tret, int one_step);
 int nm__stepper_dky(nm_stepper *s, double t, int k, N_Vector dky);
+/* ERK with its own polynomial: states list[0..n)'s Taylor coefficients at
+ * t up to order q, y^(k)(t) / k! (state j's at out[j * (q + 1) + k]), the
+ * numbers nm__stepper_dky's derivatives over k! give; returns 0 (nothing
+ * written) for the other steppers. */
+int nm__stepper_taylor(const nm_stepper *s, double t, int q, const int *list, int n, double *out);
 int nm__stepper_time(nm_stepper *s, double *t);
 int nm__stepper_step_size(nm_stepper *s, double *h);
 /* The degree of the last step's interpolating polynomial (BDF: its order;

@@ -902,20 +902,23 @@ static nm_status record_step(nm_run *r, double t)
         return nm__fail(r->sim, NM_ERR_MEMORY, "out of memory for the delay history");
     int n_read = 0;
     const int *list = nm__delays_read_list(r->delays, &n_read);
-    const double *d[NM_DKY];
-    double fact[NM_DKY];
-    for (int k = 0; k <= q; k++) {
-        fact[k] = k > 0 ? fact[k - 1] * k : 1.0;
-        if ((st = step_check(r, nm__stepper_dky(r->stepper, t, k, r->dky[k]), "GetDky")))
-            return st;
-        d[k] = N_VGetArrayPointer(r->dky[k]);
-    }
-    /* the block in one pass, each state's q + 1 coefficients together (a
-     * pass per derivative touched all of a large pool's block q + 1 times) */
-    for (int j = 0; j < n_read; j++) {
-        double *cj = c + (size_t)j * (size_t)(q + 1);
-        for (int k = 0; k <= q; k++)
-            cj[k] = d[k][list[j]] / fact[k];
+    if (!nm__stepper_taylor(r->stepper, t, q, list, n_read, c)) {
+        const double *d[NM_DKY];
+        double fact[NM_DKY];
+        for (int k = 0; k <= q; k++) {
+            fact[k] = k > 0 ? fact[k - 1] * k : 1.0;
+            if ((st = step_check(r, nm__stepper_dky(r->stepper, t, k, r->dky[k]), "GetDky")))
+                return st;
+            d[k] = N_VGetArrayPointer(r->dky[k]);
+        }
+        /* the block in one pass, each state's q + 1 coefficients together
+         * (a pass per derivative touched all of a large pool's block q + 1
+         * times) */
+        for (int j = 0; j < n_read; j++) {
+            double *cj = c + (size_t)j * (size_t)(q + 1);
+            for (int k = 0; k <= q; k++)
+                cj[k] = d[k][list[j]] / fact[k];
+        }
     }
     /* The state where the step before ended, for take_back. */
     N_Vector keep = r->y_prev;

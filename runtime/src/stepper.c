@@ -456,6 +456,20 @@ static void erk_hermite(nm_stepper *s, int n)
     s->poly_degree = m - 1;
 }
 
+/* The factors of the k-th derivative in t of the last step's polynomial:
+ * fall[j] = j! / (j - k)! / h^k, j >= k. */
+static void erk_fall(const nm_stepper *s, int k, double fall[NM_ERK_COEFS])
+{
+    double scale = 1.0;
+    for (int i = 0; i < k; i++)
+        scale /= s->h_poly;
+    for (int j = k; j < NM_ERK_COEFS; j++) {
+        fall[j] = scale;
+        for (int i = 0; i < k; i++)
+            fall[j] *= j - i;
+    }
+}
+
 /* The last step's polynomial's k-th derivative in t, at t (Horner's rule
  * in s on the derivative's coefficients: it runs at every sample). */
 static void erk_eval(const nm_stepper *s, double t, int k, N_Vector out)
@@ -463,14 +477,8 @@ static void erk_eval(const nm_stepper *s, double t, int k, N_Vector out)
     sunindextype len = N_VGetLength(out);
     const double *poly = s->poly;
     double *o = N_VGetArrayPointer(out);
-    double x = (t - s->t_poly) / s->h_poly, fall[NM_ERK_COEFS], scale = 1.0;
-    for (int i = 0; i < k; i++)
-        scale /= s->h_poly;
-    for (int j = k; j < NM_ERK_COEFS; j++) { /* j! / (j - k)!, over h^k */
-        fall[j] = scale;
-        for (int i = 0; i < k; i++)
-            fall[j] *= j - i;
-    }
+    double x = (t - s->t_poly) / s->h_poly, fall[NM_ERK_COEFS];
+    erk_fall(s, k, fall);
     for (sunindextype i = 0; i < len; i++) {
         const double *c = poly + (size_t)i * NM_ERK_COEFS;
         double v = 0.0;
@@ -664,6 +672,30 @@ int nm__stepper_dky(nm_stepper *s, double t, int k, N_Vector dky)
     if (is_erk(s)) /* no step since the (re)start */
         return ERKStepGetDky(s->mem, t, k, dky);
     return is_dirk(s) ? ARKStepGetDky(s->mem, t, k, dky) : CVodeGetDky(s->mem, t, k, dky);
+}
+
+int nm__stepper_taylor(const nm_stepper *s, double t, int q, const int *list, int n, double *out)
+{
+    if (!is_erk(s) || s->n_pts < 2 || q < 0 || q >= NM_ERK_COEFS)
+        return 0;
+    /* erk_eval's k-th derivatives, term by term as it computes them, over
+     * k!: the same numbers, without a vector per derivative */
+    double x = (t - s->t_poly) / s->h_poly, fall[NM_ERK_COEFS][NM_ERK_COEFS], fact[NM_ERK_COEFS];
+    for (int k = 0; k <= q; k++) {
+        erk_fall(s, k, fall[k]);
+        fact[k] = k > 0 ? fact[k - 1] * k : 1.0;
+    }
+    for (int j = 0; j < n; j++) {
+        const double *c = s->poly + (size_t)list[j] * NM_ERK_COEFS;
+        double *o = out + (size_t)j * (size_t)(q + 1);
+        for (int k = 0; k <= q; k++) {
+            double v = 0.0;
+            for (int i = NM_ERK_COEFS - 1; i >= k; i--)
+                v = v * x + fall[k][i] * c[i];
+            o[k] = v / fact[k];
+        }
+    }
+    return 1;
 }
 
 int nm__stepper_time(nm_stepper *s, double *t)
