@@ -242,6 +242,14 @@ static nm_status nesting_order(nm_sim *sim, nm_delay_line *L)
     return bad ? nm__fail(sim, NM_ERR_SOLVER, "model error: the delays nest in a cycle") : NM_OK;
 }
 
+/* A delay's states list or own list names a state the model does not have. */
+static nm_status missing_state(nm_sim *sim, const nm_delay_info *d)
+{
+    return nm__fail(sim, NM_ERR_SOLVER,
+                    "model error: %s (%s) reads a state the model does not have", d->text,
+                    d->where);
+}
+
 /* The states delay i's quantity reads itself (NULL own: its states list,
  * NULL states: every state), marked in mark with stamp, after the n in
  * list; -1 if the model names a state it does not have. */
@@ -329,8 +337,7 @@ static nm_status lookup_lists(nm_sim *sim, nm_delay_line *L)
     free(list);
     free(mark);
     if (bad >= 0)
-        return nm__fail(sim, NM_ERR_SOLVER, "model error: %s (%s) reads a state the model does "
-                        "not have", L->model->delays[bad].text, L->model->delays[bad].where);
+        return missing_state(sim, &L->model->delays[bad]);
     return ok ? NM_OK : nm__fail(sim, NM_ERR_MEMORY, "out of memory");
 }
 
@@ -377,8 +384,7 @@ nm_status nm__delays_create(nm_sim *sim, nm_delay_mode mode, int order, double t
         for (int r = 0; r < (d->states != NULL ? d->n_states : L->n); r++) {
             int k = d->states != NULL ? d->states[r] : r;
             if (k < 0 || k >= L->n)
-                return nm__fail(sim, NM_ERR_SOLVER, "model error: %s (%s) reads a state the model "
-                                "does not have", d->text, d->where);
+                return missing_state(sim, d);
             L->packed[k] = 0;
         }
     }

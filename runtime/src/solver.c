@@ -1065,10 +1065,12 @@ static double fastest_rate(nm_run *r)
         r->sim->error[0] = '\0'; /* only a probe: the run goes on */
         return HUGE_VAL;
     }
+    double *v = J + (size_t)n * (size_t)n, *w = v + n, rho = 0.0;
+    for (int i = 0; i < n; i++) /* (w: the magnitudes, until the iterations) */
+        w[i] = state_magnitude(r, i);
     for (int i = 0; i < n; i++) /* D^-1 J D, row-major */
         for (int j = 0; j < n; j++)
-            J[(size_t)i * (size_t)n + (size_t)j] *= state_magnitude(r, j) / state_magnitude(r, i);
-    double *v = J + (size_t)n * (size_t)n, *w = v + n, rho = 0.0;
+            J[(size_t)i * (size_t)n + (size_t)j] *= w[j] / w[i];
     for (int i = 0; i < n; i++)
         v[i] = 1.0 / sqrt((double)n);
     for (int k = 0; k < 40; k++) {

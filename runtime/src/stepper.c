@@ -470,22 +470,26 @@ static void erk_fall(const nm_stepper *s, int k, double fall[NM_ERK_COEFS])
     }
 }
 
-/* The last step's polynomial's k-th derivative in t, at t (Horner's rule
- * in s on the derivative's coefficients: it runs at every sample). */
+/* One state's k-th derivative from its coefficients c at x in s (Horner's
+ * rule on the derivative's coefficients, with erk_fall's factors). */
+static inline double erk_derivative(const double *c, int k, const double *fall, double x)
+{
+    double v = 0.0;
+    for (int j = NM_ERK_COEFS - 1; j >= k; j--)
+        v = v * x + fall[j] * c[j];
+    return v;
+}
+
+/* The last step's polynomial's k-th derivative in t, at t (it runs at every
+ * sample). */
 static void erk_eval(const nm_stepper *s, double t, int k, N_Vector out)
 {
     sunindextype len = N_VGetLength(out);
-    const double *poly = s->poly;
     double *o = N_VGetArrayPointer(out);
     double x = (t - s->t_poly) / s->h_poly, fall[NM_ERK_COEFS];
     erk_fall(s, k, fall);
-    for (sunindextype i = 0; i < len; i++) {
-        const double *c = poly + (size_t)i * NM_ERK_COEFS;
-        double v = 0.0;
-        for (int j = NM_ERK_COEFS - 1; j >= k; j--)
-            v = v * x + fall[j] * c[j];
-        o[i] = v;
-    }
+    for (sunindextype i = 0; i < len; i++)
+        o[i] = erk_derivative(s->poly + (size_t)i * NM_ERK_COEFS, k, fall, x);
 }
 
 /* Dormand-Prince's continuous extension of order 4 from its seven stages
@@ -551,9 +555,7 @@ static void erk_first(nm_stepper *s)
     for (int round = staged; round < 2; round++) {
         for (int q = 0; q < 2; q++) {
             double t = s->t_poly + h * (q + 1) / 3.0;
-            if (round == 0) {
-                erk_eval(s, t, 0, s->y_in);
-            } else if (staged) {
+            if (staged) { /* (round 1 only) */
                 double x = (q + 1) / 3.0, w[NM_ERK_STAGES + 1];
                 for (int i = 0; i <= NM_ERK_STAGES; i++) {
                     const double *P = erk_dense[i];
@@ -688,12 +690,8 @@ int nm__stepper_taylor(const nm_stepper *s, double t, int q, const int *list, in
     for (int j = 0; j < n; j++) {
         const double *c = s->poly + (size_t)list[j] * NM_ERK_COEFS;
         double *o = out + (size_t)j * (size_t)(q + 1);
-        for (int k = 0; k <= q; k++) {
-            double v = 0.0;
-            for (int i = NM_ERK_COEFS - 1; i >= k; i--)
-                v = v * x + fall[k][i] * c[i];
-            o[k] = v / fact[k];
-        }
+        for (int k = 0; k <= q; k++)
+            o[k] = erk_derivative(c, k, fall[k], x) / fact[k];
     }
     return 1;
 }
