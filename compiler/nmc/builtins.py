@@ -53,6 +53,9 @@ BUILTIN_NAMES = {"t": "time", "pi": "the constant pi"}
 
 RESERVED = set(BUILTINS) | set(BUILTIN_NAMES)
 
+# The stimuli with corners (sine has none): next_break lowers to them.
+CORNERED = ("step", "pulse", "ramp", "noise")
+
 # Stimulus arguments that are times or other run constants, by position:
 # they fix the breakpoints, so they may depend only on params and consts.
 STATIC_ARGS = {"step": (0,), "pulse": (0, 1), "ramp": (0, 1), "sine": (), "noise": (1, 2),

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from . import ast
 from .ast import DelayRef, TableRef, walk
+from .builtins import CORNERED
 from .diagnostics import DependencyCycle
 from .graph import find_cycles
 from .shapes import EACH, is_reduction, uses
@@ -51,7 +52,7 @@ def _reads(nodes: list, states: dict, inputs: set) -> tuple[set, set, bool]:
             else:
                 inner.update((n.index + j, 0) for j in range(n.size or 1))
         elif isinstance(n, TableRef) or (isinstance(n, ast.Ref) and n.name in inputs) \
-                or (isinstance(n, ast.Call) and n.func in ("step", "pulse", "ramp", "noise")):
+                or (isinstance(n, ast.Call) and n.func in CORNERED):
             jumps = True
     return read, inner, jumps
 
@@ -109,6 +110,8 @@ def slice_lets(ir, errors: list) -> None:
         d.own = sorted(d.states)
         named = {n.name for n, _ in nodes if isinstance(n, ast.Ref)}
         d.inputs = [k for k, q in enumerate(ir.inputs) if q.name in named]
+        d.stimuli = any(isinstance(n, TableRef) or (isinstance(n, ast.Call) and n.func in CORNERED)
+                        for n, _ in nodes)
         d.lets = sorted(need.items(), key=lambda kv: order[kv[0]])
     # An inner delay that is zero at run time reads the outer one's past
     # state: a delay reads its inner delays' states too (of the same element
@@ -131,7 +134,8 @@ def slice_lets(ir, errors: list) -> None:
         d.states = sorted(read)
         d.inner = sorted(d.inner)
         # a sampled state read (directly or through an inner delay) jumps too
-        d.jumps = d.jumps or any(i in sampled for i, _ in d.states)
+        if any(i in sampled for i, _ in d.states):
+            d.jumps = d.stimuli = True
     # The Jacobian's pattern: the states each derivative reads, directly or
     # through a delay (whose T may be 0 at run time).
     scalar = not any(q.size for q in ir.params + ir.states + ir.inputs + ir.lets)

@@ -15,7 +15,7 @@ from pathlib import Path
 import jinja2
 
 from . import __version__, ast
-from .builtins import BUILTINS, STATIC_ARGS
+from .builtins import BUILTINS, CORNERED, STATIC_ARGS
 from .dependencies import let_reads
 from .evaluate import evaluate
 from .ast import TableRef, walk
@@ -332,7 +332,7 @@ class Emitter:
         for n in walk(expr):
             if isinstance(n, TableRef):
                 lines.append(f"b = nm_break_table(&table{n.index}, t, b);")
-            elif isinstance(n, ast.Call) and n.func in ("step", "pulse", "ramp", "noise"):
+            elif isinstance(n, ast.Call) and n.func in CORNERED:
                 # the runtime checks the times (computed from params) and
                 # names the call's position when they are wrong
                 a = [self.expr(x) for x in n.args]
@@ -359,6 +359,7 @@ class Emitter:
                 "states": f"delay{d.index}_states" if d.states else "no_states",
                 "state_stride": f"delay{d.index}_state_stride" if any(s for _, s in d.states) else "NULL",
                 "inputs": f"delay{d.index}_inputs",
+                "breaks": f"delay{d.index}_breaks" if d.jumps else "NULL",
                 "own": f"delay{d.index}_own" if d.own else "no_states",
                 "own_stride": f"delay{d.index}_own_stride" if any(s for _, s in d.own) else "NULL"}
 

@@ -35,6 +35,7 @@ class Delay:
     own: list = field(default_factory=list)  # (state, stride) x reads itself (not through a delay)
     inputs: list = field(default_factory=list)  # the inputs (place in ir.inputs) x reads itself
     jumps: bool = False   # x depends on a stimulus or input without a state in between
+    stimuli: bool = False  # ... on one the equations name (or a table, a sampled state), not an input's
     # (i, stride): element k of an array's delay reads state (or delay) i + k * stride
 
 @dataclass

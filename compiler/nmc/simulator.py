@@ -18,7 +18,7 @@ from pathlib import Path
 
 # The runtime's ABI (NM_ABI_VERSION in runtime/include/nm/nm.h) this module
 # was written against: the nm_model layout and the nm_sim_* calls bound below.
-ABI_VERSION = 12
+ABI_VERSION = 13
 
 
 class _Stats(ctypes.Structure):

@@ -886,7 +886,7 @@ static double shifted_break(const nm_delay_line *L, const nm_model *m, const nm_
     const nm_delay_info *d = &m->delays[i];
     double T = L->T[i], best = HUGE_VAL;
     if (d->jumps && m->next_break) {
-        double b = m->next_break(ev, t - T) + T;
+        double b = m->next_break(ev, t - T, d->breaks) + T;
         if (b > t)
             best = b;
     }
@@ -901,7 +901,7 @@ static double shifted_break(const nm_delay_line *L, const nm_model *m, const nm_
 double nm__delays_next_break(const nm_delay_line *L, const nm_model *m, const nm_eval *ev,
                              double t, int *kink)
 {
-    double best = m->next_break ? m->next_break(ev, t) : HUGE_VAL;
+    double best = m->next_break ? m->next_break(ev, t, NULL) : HUGE_VAL;
     *kink = 0;
     if (L == NULL || L->mode != NM_DELAY_EXACT)
         return best;
@@ -938,7 +938,7 @@ double nm__delays_next_shifted_corner(nm_delay_line *L, const nm_model *m, const
     for (int k = 0; k < L->n_shift; k++) {
         double b = L->corner_b[k];
         if (all || !(b > t + margin))
-            b = L->corner_b[k] = m->next_break(ev, t - L->shift[k]) + L->shift[k];
+            b = L->corner_b[k] = m->next_break(ev, t - L->shift[k], NULL) + L->shift[k];
         if (b > t && b < best)
             best = b;
     }

@@ -1308,7 +1308,7 @@ int nm__stimuli_ok(const nm_model *m, const double *p, int experiment, double t_
     /* the first breakpoint evaluates every stimulus's times */
     nm_stim_check check = {.t_end = t_end};
     nm_eval ev = {.p = p, .experiment = experiment, .check = &check};
-    m->next_break(&ev, 0.0);
+    m->next_break(&ev, 0.0, NULL);
     nm__format(why, len, "%s", check.error);
     return check.error[0] == '\0';
 }

@@ -133,7 +133,8 @@ def test_delay_descriptors_name_own_states_twins_and_inputs():
     (alias: b2 of b, by another param, whose value is compared at run
     time; c, another quantity, none); and the inputs its source computes
     (delayN_inputs, one flag per input row; a delay that reads none calls
-    no inputs_at)."""
+    no inputs_at); and whose corners it carries (delayN_breaks: its inputs'
+    rows, then the equations' own stimuli; NULL where it reads neither)."""
     ir = lower("""
     model m
     input u = 0
@@ -158,11 +159,31 @@ def test_delay_descriptors_name_own_states_twins_and_inputs():
     c = emit_c(ir)
     rows = c[c.index("static const nm_delay_info delays[] = {"):]
     row = {d.text: next(line for line in rows.splitlines() if f'"{d.text}"' in line) for d in ir.delays}
-    assert row["delay(q, T2)"].endswith(f", {db.index + 1} }},")
-    for d in (da, db, dc):
-        assert row[d.text].endswith(", 0 },")
+    assert row["delay(q, T2)"].endswith(f", {db.index + 1}, delay{db2.index}_breaks }},")
+    assert row["delay(q, T)"].endswith(f", 0, delay{db.index}_breaks }},")
+    for d in (da, dc):
+        assert row[d.text].endswith(", 0, NULL },")
     assert f"static const unsigned char delay{db.index}_inputs[] = {{ 1, 0 }};" in c
+    assert f"static const unsigned char delay{db.index}_breaks[] = {{ 1, 0, 0 }};" in c
     assert f"delay{da.index}_inputs" not in c and f"delay{dc.index}_inputs" not in c
+    compile_c(c, "-O2")
+
+
+def test_a_delay_of_a_stimulus_carries_the_equations_own_corners():
+    """A delayed quantity that names a stimulus itself (not through an
+    input) carries the corners next_break gives for need[n_input], and
+    next_break computes those only when asked for them."""
+    ir = lower("""
+    model m
+    input u = 0
+    state x = 0
+    let s = x + step(1 s, 1)
+    x' = (u + delay(s, 10 ms) - x) / 1 s
+    """)
+    (d,) = ir.delays
+    c = emit_c(ir)
+    assert f"static const unsigned char delay{d.index}_breaks[] = {{ 0, 1 }};" in c
+    assert "    if (need == NULL || need[1]) {\n        b = nm_break_step(" in c
     compile_c(c, "-O2")
 
 

@@ -151,6 +151,25 @@ def test_from_rest_the_history_start_is_no_breakpoint(nmc_build):
     assert rel_error(x, ref(t)[:, 0]) < 5e-7
 
 
+def test_a_delay_jumps_only_where_the_inputs_it_reads_do(nmc_build):
+    """rest_delay's equation with its delayed term through an input, g x(t -
+    T) with g = 0.5 unbound: the delayed quantity reads g, whose value has
+    no corners, and not u, whose step at 0.5 s is a restart. The step + T
+    is none (it was, when any input's corners counted for a delay that
+    reads inputs), and the run matches the method of steps as rest_delay
+    does, to 5e-7 of the peak at rtol 1e-8."""
+    exe = nmc_build(HERE / "models" / "gain_delay.nm")
+    r = run_sim(exe, "--start", "equilibrium", "--stats", *TIGHT)
+    assert r.code == 0, r.stderr
+    assert int(r.stderr.split(" restarts")[0].rsplit(" ", 1)[1]) == 1
+
+    def f(t, y, yd):
+        return (1 + (t >= 0.5) - y - 0.5 * yd) / 0.05
+    ref = method_of_steps(f, [2 / 3], lambda s: np.array([2 / 3]), 0.1, 1.0, corners=[0.5])
+    t, x = r.column("t"), r.column("x")
+    assert rel_error(x, ref(t)[:, 0]) < 5e-7
+
+
 def test_declared_history_gives_closed_form(models):
     r = run_sim(models["dde_cos"], *TIGHT)
     assert r.code == 0, r.stderr

@@ -13,7 +13,7 @@ static const nm_param_info line_params[] = {
 };
 static const nm_signal_info line_signals[] = {{"x", "1", NM_SIGNAL_STATE, "line.nm:3", 0, 0, 0, 0, 0, NULL, 0}};
 static const nm_delay_info line_delays[] = {
-    {"delay(x, T)", "line.nm:4", 0, 0, NULL, 1.0, 0, 0, NULL, 0, NULL, NULL, 0, NULL, NULL, 0}};
+    {"delay(x, T)", "line.nm:4", 0, 0, NULL, 1.0, 0, 0, NULL, 0, NULL, NULL, 0, NULL, NULL, 0, NULL}};
 
 static void line_defaults(double *p, const unsigned char *given)
 {
@@ -228,9 +228,9 @@ static const nm_signal_info twin_signals[] = {
 };
 static const int twin_states[] = {0, 1}, twin_own[] = {1};
 static const nm_delay_info twin_delays[] = {
-    {"delay(b, T)", "twin.nm:6", 0, 0, NULL, 1.0, 0, 2, twin_states, 0, NULL, NULL, 1, twin_own, NULL, 0},
-    {"delay(b, T)", "twin.nm:7", 0, 0, NULL, 1.0, 0, 2, twin_states, 0, NULL, NULL, 1, twin_own, NULL, 1},
-    {"delay(b, T2)", "twin.nm:8", 0, 0, NULL, 1.0, 0, 2, twin_states, 0, NULL, NULL, 1, twin_own, NULL, 1},
+    {"delay(b, T)", "twin.nm:6", 0, 0, NULL, 1.0, 0, 2, twin_states, 0, NULL, NULL, 1, twin_own, NULL, 0, NULL},
+    {"delay(b, T)", "twin.nm:7", 0, 0, NULL, 1.0, 0, 2, twin_states, 0, NULL, NULL, 1, twin_own, NULL, 1, NULL},
+    {"delay(b, T2)", "twin.nm:8", 0, 0, NULL, 1.0, 0, 2, twin_states, 0, NULL, NULL, 1, twin_own, NULL, 1, NULL},
 };
 static int twin_calls;
 static double twin_seen_a; /* x[0] as the last source saw it */
@@ -318,10 +318,10 @@ static void an_alias_of_the_same_time_is_looked_up_once(void **state)
  * states: one line, no lookup. */
 static const int bad_own[] = {7};
 static const nm_delay_info bad_delays[] = {
-    {"delay(b, T)", "twin.nm:6", 0, 0, NULL, 1.0, 0, 2, twin_states, 0, NULL, NULL, 1, bad_own, NULL, 0},
+    {"delay(b, T)", "twin.nm:6", 0, 0, NULL, 1.0, 0, 2, twin_states, 0, NULL, NULL, 1, bad_own, NULL, 0, NULL},
 };
 static const nm_delay_info bad_states_delays[] = {
-    {"delay(b, T)", "twin.nm:7", 0, 0, NULL, 1.0, 0, 1, bad_own, 0, NULL, NULL, 1, twin_own, NULL, 0},
+    {"delay(b, T)", "twin.nm:7", 0, 0, NULL, 1.0, 0, 1, bad_own, 0, NULL, NULL, 1, twin_own, NULL, 0, NULL},
 };
 static void bad_times(const double *p, double *T)
 {

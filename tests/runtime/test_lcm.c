@@ -71,8 +71,9 @@ static void lag_signals_at(const nm_eval *ev, double t, const double *x, double 
     y[2] = ev->p[1] * x[0];
 }
 
-static double lag_break(const nm_eval *ev, double t)
+static double lag_break(const nm_eval *ev, double t, const unsigned char *need)
 {
+    (void)need;
     (void)ev;
     (void)t;
     return HUGE_VAL;

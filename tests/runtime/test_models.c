@@ -47,8 +47,9 @@ static const nm_dim_name test_dim_names[] = {
     .n_dim_name = (int)(sizeof test_dim_names / sizeof test_dim_names[0]),             \
     .dim_names = test_dim_names
 
-static double no_break(const nm_eval *ev, double t)
+static double no_break(const nm_eval *ev, double t, const unsigned char *need)
 {
+    (void)need;
     (void)ev;
     (void)t;
     return HUGE_VAL;
@@ -145,8 +146,9 @@ static void step_signals_at(const nm_eval *ev, double t, const double *x, double
     step_inputs(ev, t, &y[2], &y[3]);
 }
 
-static double step_next_break(const nm_eval *ev, double t)
+static double step_next_break(const nm_eval *ev, double t, const unsigned char *need)
 {
+    (void)need;
     double best = HUGE_VAL;
     (void)ev;
     best = nm_break_at(t, 0.5, best);
@@ -281,8 +283,9 @@ static void pendulum_signals_at(const nm_eval *ev, double t, const double *x, do
     y[3] = -ev->p[P_Kp] * x[0] - ev->p[P_Kd] * x[1];
 }
 
-static double pendulum_next_break(const nm_eval *ev, double t)
+static double pendulum_next_break(const nm_eval *ev, double t, const unsigned char *need)
 {
+    (void)need;
     double best = HUGE_VAL;
     if (ev->experiment == 0 || ev->experiment == 1) {
         best = nm_break_at(t, 0.5, best);

@@ -283,7 +283,7 @@ static const int array_delay_states[] = {0};
 static const int array_delay_stride[] = {2};
 static const nm_delay_info array_delays[] = {
     {"delay(x, T)", "a.nm:5", 0, 0, NULL, 1.0, 0, 1, array_delay_states, 3, NULL, array_delay_stride,
-     1, array_delay_states, array_delay_stride, 0},
+     1, array_delay_states, array_delay_stride, 0, NULL},
 };
 
 static void array_defaults(double *p, const unsigned char *given)

@@ -207,6 +207,10 @@ typedef struct nm_delay_info {
      * none (arrays: 0): where their T are equal at run time, exact delays
      * look one value up for both. */
     int alias;
+    /* jumps: the stimuli whose corners + T are breakpoints (next_break's
+     * need: those of the inputs x reads, and the equations' own if x names
+     * one); NULL: all. */
+    const unsigned char *breaks;
 } nm_delay_info;
 
 /** The states one state's derivative reads, as the compiler found them (the
@@ -228,7 +232,7 @@ typedef struct nm_lcm_field {
 /** The layout of nm_model (and of the generated code that fills it): a model
  * is run only by a runtime of the same version. Raised with any change to
  * nm_model or to what generated code may call. */
-#define NM_ABI_VERSION 12
+#define NM_ABI_VERSION 13
 
 /** The model, filled in by generated code. Signals: states, inputs, lets, outputs. */
 typedef struct nm_model {
@@ -260,8 +264,11 @@ typedef struct nm_model {
     int (*rhs)(const nm_eval *ev, double t, const double *x, double *dx);
     /** y[0..n_signal) = every signal at (t, x). */
     void (*signals_at)(const nm_eval *ev, double t, const double *x, double *y);
-    /** The first discontinuity time of any stimulus strictly after t, or HUGE_VAL. */
-    double (*next_break)(const nm_eval *ev, double t);
+    /** The first corner strictly after t of the stimuli need names, or
+     * HUGE_VAL: need NULL for all, else need[k] (k < n_input) for those
+     * bound to input k, need[n_input] for those the equations name
+     * themselves (tables and sampled states' periods too). */
+    double (*next_break)(const nm_eval *ev, double t, const unsigned char *need);
 
     /* Delays (n_delay == 0: all NULL). Each delay(x, T) in the equations is
      * nm_delayed(ev, i, t, x); the runtime keeps x's history or Padé states. */
