@@ -74,6 +74,12 @@ typedef struct nm_run {
     N_Vector y, ele, ewt;
     N_Vector col_scale;        /* KLU with Padé filters: each state's typical magnitude */
     N_Vector *dky;              /* derivatives 0..5 at a step's end, for the delays */
+    /* While dky_q >= 0: dky[0..dky_q] are the last step's (dky_from, dky_t]
+     * at dky_t, and a sample in it is their Taylor polynomial (CVODE's own
+     * interpolant, evaluated without a CVodeGetDky call per sample); once
+     * taylor_ready, dky[k] holds the coefficients, the derivatives over k!. */
+    int dky_q, taylor_ready;
+    double dky_from, dky_t;
     N_Vector y_last, y_prev;   /* exact delays: the state at the last stored step's end, and
                                   at the one before's (have_prev: set) */
     int have_prev;
@@ -638,6 +644,7 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
     r->dky = N_VCloneVectorArray(NM_DKY, r->y);
     if ((st = sun_check(r, r->dky ? 0 : NM_SUN_NULL, "N_VCloneVectorArray")))
         return st;
+    r->dky_q = -1;
     r->y_last = N_VClone(r->y);
     r->y_prev = N_VClone(r->y);
     if ((st = sun_check(r, r->y_last && r->y_prev ? 0 : NM_SUN_NULL, "N_VClone")))
@@ -745,6 +752,7 @@ static nm_status take_back(nm_run *r, double *tret)
     r->have_prev = 0;
     r->t_step_prev = *tret;
     r->stats.taken_back++;
+    r->dky_q = -1;
     if ((st = step_check(r, nm__stepper_restart(r->stepper, *tret, r->y), "ReInit")))
         return st;
     return set_stop_time(r, r->t_stop, r->t_after);
@@ -902,6 +910,7 @@ static nm_status record_step(nm_run *r, double t)
         return nm__fail(r->sim, NM_ERR_MEMORY, "out of memory for the delay history");
     int n_read = 0;
     const int *list = nm__delays_read_list(r->delays, &n_read);
+    r->dky_q = -1;
     if (!nm__stepper_taylor(r->stepper, t, q, list, n_read, c)) {
         const double *d[NM_DKY];
         double fact[NM_DKY];
@@ -919,6 +928,10 @@ static nm_status record_step(nm_run *r, double t)
             for (int k = 0; k <= q; k++)
                 cj[k] = d[k][list[j]] / fact[k];
         }
+        r->dky_q = q;
+        r->dky_from = r->t_step_prev;
+        r->dky_t = t;
+        r->taylor_ready = 0;
     }
     /* The state where the step before ended, for take_back. */
     N_Vector keep = r->y_prev;
@@ -928,6 +941,30 @@ static nm_status record_step(nm_run *r, double t)
     r->have_prev = 1;
     r->t_step_prev = t;
     return NM_OK;
+}
+
+/* y at t in the last recorded step: the Taylor polynomial of its dky at
+ * its end, by Horner's rule (a sample is within 1e-15 of CVodeGetDky's
+ * value, which sums the same polynomial in another form; the delays' past
+ * is unchanged). */
+static void state_at(nm_run *r, double t)
+{
+    int q = r->dky_q;
+    const double *c[NM_DKY];
+    for (int k = 0, fact = 1; k <= q; k++, fact *= k) {
+        double *d = N_VGetArrayPointer(r->dky[k]);
+        for (int i = 0; !r->taylor_ready && i < r->n_solve; i++) /* (once a step) */
+            d[i] /= fact;
+        c[k] = d;
+    }
+    r->taylor_ready = 1;
+    double *y = N_VGetArrayPointer(r->y), dt = t - r->dky_t;
+    for (int i = 0; i < r->n_solve; i++) {
+        double v = c[q][i];
+        for (int k = q - 1; k >= 0; k--)
+            v = v * dt + c[k][i];
+        y[i] = v;
+    }
 }
 
 /* The solver failed: a signal or a delay lookup's own reason beats CVODE's. */
@@ -975,6 +1012,10 @@ static nm_status advance(nm_run *r, double tout)
             return st;
         if (redo && r->have_prev && (st = take_back(r, &tret)))
             return st;
+    }
+    if (r->dky_q >= 0 && tout > r->dky_from && tout <= r->dky_t) {
+        state_at(r, tout);
+        return NM_OK;
     }
     return step_check(r, nm__stepper_dky(r->stepper, tout, 0, r->y), "GetDky");
 }
@@ -1199,6 +1240,7 @@ static nm_status integrate(nm_run *r, const nm_sink *sink, double t_end, double 
                 return st;
             if (has_solver && (!kink || live_now)) {
                 r->stats.restarts++;
+                r->dky_q = -1;
                 if ((st = step_check(r, nm__stepper_restart(r->stepper, b, r->y), "ReInit")))
                     return st;
             }
