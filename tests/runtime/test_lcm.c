@@ -880,7 +880,9 @@ static double now_s(void)
 }
 
 /* --realtime 4: 0.4 s simulated in 0.1 s of wall time (within 20 ms), rows
- * paced all along; a factor no machine reaches reports overruns. */
+ * paced all along (no row later than 50 ms: a wake-up on a shared machine
+ * under ctest -j was 10 ms late once); a factor no machine reaches reports
+ * overruns. */
 static void realtime_pacing_and_overruns(void **state)
 {
     bus *b = *state;
@@ -891,7 +893,7 @@ static void realtime_pacing_and_overruns(void **state)
     assert_int_equal(r.st, NM_OK);
     assert_near(wall, 0.1, 0.02);
     assert_near(r.stats.wall, 0.1, 0.01);
-    assert_true(r.stats.max_lag < 0.01);
+    assert_true(r.stats.max_lag < 0.05);
     listener_free(&b->L);
     mem_free(&b->mem);
 
