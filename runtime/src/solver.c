@@ -74,11 +74,11 @@ typedef struct nm_run {
     N_Vector y, ele, ewt;
     N_Vector col_scale;        /* KLU with Padé filters: each state's typical magnitude */
     N_Vector *dky;              /* derivatives 0..5 at a step's end, for the delays */
-    /* While dky_q >= 0: dky[0..dky_q] are the last step's (dky_from, dky_t]
-     * at dky_t, and a sample in it is their Taylor polynomial (CVODE's own
-     * interpolant, evaluated without a CVodeGetDky call per sample); once
-     * taylor_ready, dky[k] holds the coefficients, the derivatives over k!. */
-    int dky_q, taylor_ready;
+    /* While dky_q >= 0: dky[0..dky_q] are the last step's derivatives at
+     * its end dky_t, and a sample in (dky_from, dky_t] is their Taylor
+     * polynomial (CVODE's own interpolant, without a CVodeGetDky call per
+     * sample). */
+    int dky_q;
     double dky_from, dky_t;
     N_Vector y_last, y_prev;   /* exact delays: the state at the last stored step's end, and
                                   at the one before's (have_prev: set) */
@@ -931,7 +931,6 @@ static nm_status record_step(nm_run *r, double t)
         r->dky_q = q;
         r->dky_from = r->t_step_prev;
         r->dky_t = t;
-        r->taylor_ready = 0;
     }
     /* The state where the step before ended, for take_back. */
     N_Vector keep = r->y_prev;
@@ -943,26 +942,24 @@ static nm_status record_step(nm_run *r, double t)
     return NM_OK;
 }
 
-/* y at t in the last recorded step: the Taylor polynomial of its dky at
- * its end, by Horner's rule (a sample is within 1e-15 of CVodeGetDky's
- * value, which sums the same polynomial in another form; the delays' past
- * is unchanged). */
+/* y at t in the last recorded step: the Taylor polynomial of its
+ * derivatives d_k at its end, sum d_k dt^k / k!, by Horner's rule with the
+ * factorials folded into the steps, d_0 + dt (d_1 + dt/2 (d_2 + ...)):
+ * within 1e-15 of CVodeGetDky's value, which sums the same polynomial in
+ * another form; the delays' past is not read from it. */
 static void state_at(nm_run *r, double t)
 {
     int q = r->dky_q;
-    const double *c[NM_DKY];
-    for (int k = 0, fact = 1; k <= q; k++, fact *= k) {
-        double *d = N_VGetArrayPointer(r->dky[k]);
-        for (int i = 0; !r->taylor_ready && i < r->n_solve; i++) /* (once a step) */
-            d[i] /= fact;
-        c[k] = d;
+    double *y = N_VGetArrayPointer(r->y), dt = t - r->dky_t, w[NM_DKY];
+    const double *d[NM_DKY];
+    for (int k = 0; k <= q; k++) {
+        w[k] = dt / (k + 1);
+        d[k] = N_VGetArrayPointer(r->dky[k]);
     }
-    r->taylor_ready = 1;
-    double *y = N_VGetArrayPointer(r->y), dt = t - r->dky_t;
     for (int i = 0; i < r->n_solve; i++) {
-        double v = c[q][i];
+        double v = d[q][i];
         for (int k = q - 1; k >= 0; k--)
-            v = v * dt + c[k][i];
+            v = v * w[k] + d[k][i];
         y[i] = v;
     }
 }
