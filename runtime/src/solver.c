@@ -944,9 +944,10 @@ static nm_status record_step(nm_run *r, double t)
 
 /* y at t in the last recorded step: the Taylor polynomial of its
  * derivatives d_k at its end, sum d_k dt^k / k!, by Horner's rule with the
- * factorials folded into the steps, d_0 + dt (d_1 + dt/2 (d_2 + ...)):
- * within 1e-15 of CVodeGetDky's value, which sums the same polynomial in
- * another form; the delays' past is not read from it. */
+ * factorials folded into the steps, d_0 + dt (d_1 + dt/2 (d_2 + ...)).
+ * CVodeGetDky sums the same polynomial in Nordsieck form: the two differ
+ * by rounding (at most 1.8e-14 of a value over every model's outputs), and
+ * the delays' past is not read from here. */
 static void state_at(nm_run *r, double t)
 {
     int q = r->dky_q;
