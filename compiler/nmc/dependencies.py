@@ -31,11 +31,12 @@ def _needed_lets(roots: list, by_name: dict, each: bool = False) -> tuple[dict, 
                 todo.append((q.value, mine))
     return need, nodes
 
-def _reads(nodes: list, states: dict, inputs: set) -> tuple[set, set, bool]:
+def _reads(nodes: list, states: dict) -> tuple[set, set, bool]:
     """What the nodes (from _needed_lets) read: {(state, stride)},
-    {(delay, stride)}, and whether a stimulus or input reaches them without
-    a state in between; stride 1: element k reads index + k."""
-    read, inner, jumps = set(), set(), False
+    {(delay, stride)}, and whether they name a stimulus with corners or a
+    table themselves (not through an input); stride 1: element k reads
+    index + k."""
+    read, inner, stimuli = set(), set(), False
     reduced = {id(n.args[0]) for n, _ in nodes if is_reduction(n) and n.args}
     for n, one in nodes:
         if isinstance(n, ast.Ref) and n.name in states:
@@ -51,10 +52,9 @@ def _reads(nodes: list, states: dict, inputs: set) -> tuple[set, set, bool]:
                 inner.add((n.index, 1))
             else:
                 inner.update((n.index + j, 0) for j in range(n.size or 1))
-        elif isinstance(n, TableRef) or (isinstance(n, ast.Ref) and n.name in inputs) \
-                or (isinstance(n, ast.Call) and n.func in CORNERED):
-            jumps = True
-    return read, inner, jumps
+        elif isinstance(n, TableRef) or (isinstance(n, ast.Call) and n.func in CORNERED):
+            stimuli = True
+    return read, inner, stimuli
 
 def _as_read(pairs, j: int, stride: int, e) -> list:
     """What delay e's (index, stride) pairs (its states or inner delays) are
@@ -63,10 +63,10 @@ def _as_read(pairs, j: int, stride: int, e) -> list:
     return list(pairs) if stride else [(k + (j - e.index) * s, 0) for k, s in pairs]
 
 
-def _expr_reads(expr, memo: dict, states: dict, inputs: set) -> tuple[set, set]:
+def _expr_reads(expr, memo: dict, states: dict) -> tuple[set, set]:
     """The states and delays a scalar model's expression reads, the lets it
     names read through memo (their reads)."""
-    read, inner, _ = _reads([(n, False) for n in walk(expr)], states, inputs)
+    read, inner, _ = _reads([(n, False) for n in walk(expr)], states)
     for ref, _ in uses(expr):
         if ref.name in memo:
             read |= memo[ref.name][0]
@@ -74,11 +74,11 @@ def _expr_reads(expr, memo: dict, states: dict, inputs: set) -> tuple[set, set]:
     return read, inner
 
 
-def _let_reads(ir, states: dict, inputs: set) -> dict:
+def _let_reads(ir, states: dict) -> dict:
     """Each let of a model without arrays: (states, delays) it reads."""
     memo: dict = {}
     for q in ir.lets:  # dependency order: what a let names is done before it
-        memo[q.name] = _expr_reads(q.value, memo, states, inputs)
+        memo[q.name] = _expr_reads(q.value, memo, states)
     return memo
 
 
@@ -99,19 +99,17 @@ def slice_lets(ir, errors: list) -> None:
     it; a delay nested in itself is an error."""
     by_name = {q.name: q for q in ir.lets}
     order = {q.name: i for i, q in enumerate(ir.lets)}
-    inputs = {q.name for q in ir.inputs}
     states = {q.name: q for q in ir.states}
     need, _ = _needed_lets([q.deriv for q in ir.states], by_name)
     ir.deriv_lets = sorted(need, key=order.get)
     for d in ir.delays:
         roots = [d.source]
         need, nodes = _needed_lets(roots, by_name, each=d.size > 0)
-        d.states, d.inner, d.jumps = _reads(nodes, states, inputs)
+        d.states, d.inner, d.stimuli = _reads(nodes, states)
         d.own = sorted(d.states)
         named = {n.name for n, _ in nodes if isinstance(n, ast.Ref)}
         d.inputs = [k for k, q in enumerate(ir.inputs) if q.name in named]
-        d.stimuli = any(isinstance(n, TableRef) or (isinstance(n, ast.Call) and n.func in CORNERED)
-                        for n, _ in nodes)
+        d.jumps = d.stimuli or bool(d.inputs)
         d.lets = sorted(need.items(), key=lambda kv: order[kv[0]])
     # An inner delay that is zero at run time reads the outer one's past
     # state: a delay reads its inner delays' states too (of the same element
@@ -139,13 +137,13 @@ def slice_lets(ir, errors: list) -> None:
     # The Jacobian's pattern: the states each derivative reads, directly or
     # through a delay (whose T may be 0 at run time).
     scalar = not any(q.size for q in ir.params + ir.states + ir.inputs + ir.lets)
-    memo = _let_reads(ir, states, inputs) if scalar else None
+    memo = _let_reads(ir, states) if scalar else None
     for q in ir.states:
         if scalar:  # each let's reads once, in dependency order: linear in the lets
-            read, inner = _expr_reads(q.deriv, memo, states, inputs)
+            read, inner = _expr_reads(q.deriv, memo, states)
         else:
             _, nodes = _needed_lets([q.deriv], by_name, each=q.size > 0)
-            read, inner, _ = _reads(nodes, states, inputs)
+            read, inner, _ = _reads(nodes, states)
         for j, stride in inner:
             read.update(_as_read(family[j].states, j, stride, family[j]))
         q.reads = sorted(read)
