@@ -40,6 +40,13 @@ if(NOT SUNDIALS_FOUND)
   message(FATAL_ERROR "no SUNDIALS 6.4 in ${NM_SUNDIALS_PREFIX}: run tools/setup.sh "
                       "(or tools/build_sundials.sh), or set NM_SUNDIALS_PREFIX")
 endif()
+# CVODE's private header, which tools/build_sundials.sh installs beside the
+# libraries it built from the same source (runtime/src/cvode_nordsieck.c).
+set(NM_CVODE_PRIVATE ${NM_SUNDIALS_PREFIX}/include/nm-private)
+if(NOT EXISTS ${NM_CVODE_PRIVATE}/cvode_impl.h)
+  message(FATAL_ERROR "no ${NM_CVODE_PRIVATE}/cvode_impl.h: run tools/setup.sh "
+                      "(or tools/build_sundials.sh ${NM_SUNDIALS_PREFIX})")
+endif()
 find_package(NLopt REQUIRED)
 find_package(Python3 REQUIRED COMPONENTS Interpreter)
 

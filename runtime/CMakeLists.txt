@@ -51,6 +51,7 @@ add_library(nmrt STATIC
   src/sim.c
   src/solver.c
   src/stepper.c
+  src/cvode_nordsieck.c
   src/system.c
   src/delay.c
   src/analysis.c
@@ -70,6 +71,11 @@ add_library(nmrt STATIC
   $<TARGET_OBJECTS:nm_lcmtypes>
 )
 add_library(nm::rt ALIAS nmrt)
+# CVODE's private state, with its libraries' own header (a system header:
+# SUNDIALS' inline hash map is not written for -Wextra); no contraction to
+# FMA, so that its sums round as CVODE's own (built without) do.
+set_source_files_properties(src/cvode_nordsieck.c PROPERTIES
+  COMPILE_OPTIONS "-isystem;${NM_CVODE_PRIVATE};-ffp-contract=off")
 target_include_directories(nmrt PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:include>)

@@ -22,7 +22,7 @@ prefix=${1:-"$repo/.deps/sundials"}
 version=$(dpkg-query -W -f='${Version}' libsundials-dev)
 flags="-O3 -fcommon"
 stamp="$prefix/.nm-sundials"
-want="sundials $version, CFLAGS $flags, static PIC: cvode arkode kinsol klu"
+want="sundials $version, CFLAGS $flags, static PIC: cvode arkode kinsol klu; cvode_impl.h"
 if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
   exit 0
 fi
@@ -75,4 +75,11 @@ quiet cmake -S "$work/sundials" -B "$work/build" -DCMAKE_BUILD_TYPE=None -DCMAKE
 quiet cmake --build "$work/build" -j "$(nproc)"
 rm -rf "$prefix"
 quiet cmake --install "$work/build"
+# CVODE's private header and those it includes, for the one runtime file
+# that reads its Nordsieck array (runtime/src/cvode_nordsieck.c): from the
+# source these libraries were built from, so the layout is theirs.
+mkdir -p "$prefix/include/nm-private"
+cp "$work"/sundials/src/cvode/{cvode_impl.h,cvode_proj_impl.h} \
+   "$work"/sundials/src/sundials/{sundials_context_impl.h,sundials_logger_impl.h,sundials_hashmap.h} \
+   "$prefix/include/nm-private/"
 echo "$want" > "$stamp"

@@ -326,6 +326,11 @@ int nm__stepper_stop_time(nm_stepper *s, double t, double after);
 /* To tout (one_step: one step towards it). */
 int nm__stepper_evolve(nm_stepper *s, double tout, N_Vector y, double *tret, int one_step);
 int nm__stepper_dky(nm_stepper *s, double t, int k, N_Vector dky);
+/* Derivatives 0..q at t into dky[0..q], as nm__stepper_dky gives them; at
+ * the end of a BDF step from CVODE's Nordsieck array in one pass
+ * (nm__cvode_dky_at_end: 1 when it could, t being that end; else 0). */
+int nm__stepper_dky_all(nm_stepper *s, double t, int q, N_Vector *dky);
+int nm__cvode_dky_at_end(void *cvode_mem, double t, int q, N_Vector *dky);
 /* ERK with its own polynomial: states list[0..n)'s Taylor coefficients at
  * t up to order q, y^(k)(t) / k! (state j's at out[j * (q + 1) + k]), the
  * numbers nm__stepper_dky's derivatives over k! give; returns 0 (nothing

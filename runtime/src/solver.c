@@ -914,10 +914,10 @@ static nm_status record_step(nm_run *r, double t)
     if (!nm__stepper_taylor(r->stepper, t, q, list, n_read, c)) {
         const double *d[NM_DKY];
         double fact[NM_DKY];
+        if ((st = step_check(r, nm__stepper_dky_all(r->stepper, t, q, r->dky), "GetDky")))
+            return st;
         for (int k = 0; k <= q; k++) {
             fact[k] = k > 0 ? fact[k - 1] * k : 1.0;
-            if ((st = step_check(r, nm__stepper_dky(r->stepper, t, k, r->dky[k]), "GetDky")))
-                return st;
             d[k] = N_VGetArrayPointer(r->dky[k]);
         }
         /* the block in one pass, each state's q + 1 coefficients together
@@ -951,11 +951,13 @@ static nm_status record_step(nm_run *r, double t)
 static void state_at(nm_run *r, double t)
 {
     int q = r->dky_q;
-    double *y = N_VGetArrayPointer(r->y), dt = t - r->dky_t, w[NM_DKY];
+    /* the serial vectors' data directly: two calls a vector a sample were a
+     * third of a small model's cost here */
+    double *y = NV_DATA_S(r->y), dt = t - r->dky_t, w[NM_DKY];
     const double *d[NM_DKY];
     for (int k = 0; k <= q; k++) {
         w[k] = dt / (k + 1);
-        d[k] = N_VGetArrayPointer(r->dky[k]);
+        d[k] = NV_DATA_S(r->dky[k]);
     }
     for (int i = 0; i < r->n_solve; i++) {
         double v = d[q][i];

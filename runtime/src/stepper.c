@@ -676,6 +676,18 @@ int nm__stepper_dky(nm_stepper *s, double t, int k, N_Vector dky)
     return is_dirk(s) ? ARKStepGetDky(s->mem, t, k, dky) : CVodeGetDky(s->mem, t, k, dky);
 }
 
+int nm__stepper_dky_all(nm_stepper *s, double t, int q, N_Vector *dky)
+{
+    if (!is_erk(s) && !is_dirk(s) && nm__cvode_dky_at_end(s->mem, t, q, dky))
+        return CV_SUCCESS;
+    for (int k = 0; k <= q; k++) {
+        int rc = nm__stepper_dky(s, t, k, dky[k]);
+        if (rc < 0)
+            return rc;
+    }
+    return CV_SUCCESS;
+}
+
 int nm__stepper_taylor(const nm_stepper *s, double t, int q, const int *list, int n, double *out)
 {
     if (!is_erk(s) || s->n_pts < 2 || q < 0 || q >= NM_ERK_COEFS)

@@ -1,10 +1,13 @@
 /*
  * The time stepper (stepper.c) on its own: the one-step methods reach each
  * stop in steps of about one size, not the controller's steps and a
- * clipped tail, and the stretch after a stop starts from a step of that size.
+ * clipped tail, and the stretch after a stop starts from a step of that size;
+ * the derivatives at a BDF step's end from CVODE's Nordsieck array are
+ * CVodeGetDky's to the bit.
  */
 #include "test_util.h"
 
+#include <cvode/cvode.h>
 #include <nvector/nvector_serial.h>
 #include <sundials/sundials_context.h>
 #include <sunlinsol/sunlinsol_dense.h>
@@ -144,6 +147,80 @@ static void erk_first_step_takes_its_stages(void **state)
     SUNContext_Free(&ctx);
 }
 
+/* x, v an oscillator; z' = -z; p' = 0 v and m' = -0 x, zeros of changing
+ * sign, whose signs CVodeGetDky's sums decide. */
+static int zeros(sunrealtype t, N_Vector y, N_Vector ydot, void *data)
+{
+    (void)t;
+    (void)data;
+    double *x = N_VGetArrayPointer(y), *dx = N_VGetArrayPointer(ydot);
+    dx[0] = x[1];
+    dx[1] = -x[0];
+    dx[2] = -x[2];
+    dx[3] = 0.0 * x[1];
+    dx[4] = -0.0 * x[0];
+    return 0;
+}
+
+/* nm__cvode_dky_at_end against CVodeGetDky, every derivative 0..q after
+ * every step of a BDF run (a stop at 0.7 s among them, where CVODE sets its
+ * step's end to tstop), compared as bytes, signed zeros included; inside a
+ * step it declines, and its caller takes CVodeGetDky. */
+static void bdf_derivatives_are_cvodes(void **state)
+{
+    (void)state;
+    SUNContext ctx = NULL;
+    assert_int_equal(SUNContext_Create(NULL, &ctx), 0);
+    const int n = 5;
+    N_Vector y = N_VNew_Serial(n, ctx), mine[6], theirs = N_VClone(y);
+    double y0[] = {1.0, 0.0, 1.0, 0.0, -0.0};
+    memcpy(N_VGetArrayPointer(y), y0, sizeof y0);
+    for (int k = 0; k < 6; k++)
+        mine[k] = N_VClone(y);
+    void *mem = CVodeCreate(CV_BDF, ctx);
+    SUNMatrix A = SUNDenseMatrix(n, n, ctx);
+    SUNLinearSolver LS = SUNLinSol_Dense(y, A, ctx);
+    assert_int_equal(CVodeInit(mem, zeros, 0.0, y), 0);
+    assert_int_equal(CVodeSStolerances(mem, 1e-8, 1e-10), 0);
+    assert_int_equal(CVodeSetLinearSolver(mem, LS, A), 0);
+    assert_int_equal(CVodeSetStopTime(mem, 0.7), 0);
+    int steps = 0, stops = 0, compared = 0, negative_zeros = 0, q_max = 0;
+    double t = 0.0, t_last = 0.0;
+    while (t < 2.0) {
+        int rc = CVode(mem, 2.0, y, &t, CV_ONE_STEP);
+        assert_true(rc >= 0);
+        int q = 0;
+        assert_int_equal(CVodeGetLastOrder(mem, &q), 0);
+        q_max = q > q_max ? q : q_max;
+        steps++;
+        stops += rc == CV_TSTOP_RETURN;
+        assert_false(nm__cvode_dky_at_end(mem, 0.5 * (t_last + t), q, mine));
+        assert_true(nm__cvode_dky_at_end(mem, t, q, mine));
+        t_last = t;
+        for (int k = 0; k <= q; k++) {
+            assert_int_equal(CVodeGetDky(mem, t, k, theirs), 0);
+            const double *a = N_VGetArrayPointer(mine[k]), *b = N_VGetArrayPointer(theirs);
+            for (int i = 0; i < n; i++, compared++) {
+                if (memcmp(&a[i], &b[i], sizeof a[i]) != 0)
+                    fail_msg("t = %.17g, derivative %d of state %d: %.17g, CVodeGetDky %.17g", t,
+                             k, i, a[i], b[i]);
+                negative_zeros += b[i] == 0.0 && signbit(b[i]);
+            }
+        }
+    }
+    /* measured: 76 steps, 1 stop, orders up to 5, 1,935 numbers of which 2
+     * negative zeros */
+    assert_true(stops == 1 && q_max == 5 && negative_zeros > 0 && compared > 1000);
+    CVodeFree(&mem);
+    SUNLinSolFree(LS);
+    SUNMatDestroy(A);
+    for (int k = 0; k < 6; k++)
+        N_VDestroy(mine[k]);
+    N_VDestroy(theirs);
+    N_VDestroy(y);
+    SUNContext_Free(&ctx);
+}
+
 static void erk_reaches_stops_in_equal_steps(void **state)
 {
     (void)state;
@@ -162,6 +239,7 @@ int main(void)
         cmocka_unit_test(erk_reaches_stops_in_equal_steps),
         cmocka_unit_test(dirk_reaches_stops_in_equal_steps),
         cmocka_unit_test(erk_first_step_takes_its_stages),
+        cmocka_unit_test(bdf_derivatives_are_cvodes),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
