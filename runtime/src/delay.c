@@ -2,8 +2,9 @@
  * Pure time delays: the delay line of one run.
  *
  * Exact mode keeps, for every accepted CVODE step, the step's interpolating
- * polynomial (CVodeGetDky at the step's end, k = 0..q, scaled by 1/k!) in a
- * ring buffer that holds only the longest delay's window, and of the
+ * polynomial (its derivatives k = 0..q at the step's end, as CVodeGetDky
+ * gives them, read from the Nordsieck array: cvode_nordsieck.c; scaled by
+ * 1/k!) in a ring buffer that holds only the longest delay's window, and of the
  * polynomial only its q + 1 coefficients of the states some delay reads
  * (each state's together):
  * after each restart BDF takes ~100 steps of order 1-2 within that window,
