@@ -109,7 +109,6 @@ def slice_lets(ir, errors: list) -> None:
         d.own = sorted(d.states)
         named = {n.name for n, _ in nodes if isinstance(n, ast.Ref)}
         d.inputs = [k for k, q in enumerate(ir.inputs) if q.name in named]
-        d.jumps = d.stimuli or bool(d.inputs)
         d.lets = sorted(need.items(), key=lambda kv: order[kv[0]])
     # An inner delay that is zero at run time reads the outer one's past
     # state: a delay reads its inner delays' states too (of the same element
@@ -133,7 +132,7 @@ def slice_lets(ir, errors: list) -> None:
         d.inner = sorted(d.inner)
         # a sampled state read (directly or through an inner delay) jumps too
         if any(i in sampled for i, _ in d.states):
-            d.jumps = d.stimuli = True
+            d.stimuli = True
     # The Jacobian's pattern: the states each derivative reads, directly or
     # through a delay (whose T may be 0 at run time).
     scalar = not any(q.size for q in ir.params + ir.states + ir.inputs + ir.lets)

@@ -34,9 +34,14 @@ class Delay:
     states: list = field(default_factory=list)  # (state, stride) x reads (inner delays' too)
     own: list = field(default_factory=list)  # (state, stride) x reads itself (not through a delay)
     inputs: list = field(default_factory=list)  # the inputs (place in ir.inputs) x reads itself
-    jumps: bool = False   # x depends on a stimulus or input without a state in between
-    stimuli: bool = False  # ... on one the equations name (or a table, a sampled state), not an input's
+    stimuli: bool = False  # x names a stimulus with corners itself (or a table, a sampled state)
     # (i, stride): element k of an array's delay reads state (or delay) i + k * stride
+
+    @property
+    def jumps(self) -> bool:
+        """x depends on a stimulus or input without a state in between: its
+        own stimuli, or any input it reads."""
+        return self.stimuli or bool(self.inputs)
 
 @dataclass
 class Table:

@@ -741,6 +741,14 @@ static nm_status control_reach(nm_run *r, int *redo)
     return set_max_step(r);
 }
 
+/* Start the stepper again at (t, r->y); the last step's derivatives (dky)
+ * no longer describe what comes next. */
+static nm_status restart_at(nm_run *r, double t)
+{
+    r->dky_q = -1;
+    return step_check(r, nm__stepper_restart(r->stepper, t, r->y), "ReInit");
+}
+
 /* The last step read a past too far off (control_reach): forget it and
  * start again where the step before ended, with the shorter reach. */
 static nm_status take_back(nm_run *r, double *tret)
@@ -752,8 +760,7 @@ static nm_status take_back(nm_run *r, double *tret)
     r->have_prev = 0;
     r->t_step_prev = *tret;
     r->stats.taken_back++;
-    r->dky_q = -1;
-    if ((st = step_check(r, nm__stepper_restart(r->stepper, *tret, r->y), "ReInit")))
+    if ((st = restart_at(r, *tret)))
         return st;
     return set_stop_time(r, r->t_stop, r->t_after);
 }
@@ -1240,8 +1247,7 @@ static nm_status integrate(nm_run *r, const nm_sink *sink, double t_end, double 
                 return st;
             if (has_solver && (!kink || live_now)) {
                 r->stats.restarts++;
-                r->dky_q = -1;
-                if ((st = step_check(r, nm__stepper_restart(r->stepper, b, r->y), "ReInit")))
+                if ((st = restart_at(r, b)))
                     return st;
             }
             fresh = 1;
