@@ -314,10 +314,11 @@ const char *nm__stepper_call(const nm_stepper *s, const char *op);
 /* ARK_* flag names (NULL: not one of them). */
 const char *nm__ark_flag_name(int flag);
 /* Error handler, user data, tolerances (abstol per state), linear solver,
- * and the limits on steps per output and error-test failures per step. */
+ * the limits on steps per output and error-test failures per step, and the
+ * shortest step (0: none). */
 int nm__stepper_setup(nm_stepper *s, void *user_data, double rtol, N_Vector abstol,
                       SUNLinearSolver LS, SUNMatrix A, long max_steps, int max_err_fails,
-                      nm_err_fn on_error);
+                      double min_step, nm_err_fn on_error);
 int nm__stepper_jac_fn(nm_stepper *s, nm_jac_fn jac);
 int nm__stepper_max_step(nm_stepper *s, double h);
 /* Stop at t; after: the stop after it, if known (else HUGE_VAL), which the

@@ -618,7 +618,7 @@ static double state_magnitude(const nm_run *r, int i)
     return scale > 0.0 && isfinite(scale) ? scale : 1.0;
 }
 
-static nm_status solver_create(nm_run *r, double rtol, double atol)
+static nm_status solver_create(nm_run *r, double rtol, double atol, double t_end)
 {
     const nm_model *m = r->model;
     sunindextype n = r->n_solve;
@@ -687,8 +687,15 @@ static nm_status solver_create(nm_run *r, double rtol, double atol)
      * then 8 else 0) must shrink until the jump's error fits atol: ~1e-10 s
      * from a step of a few ms, more than CVODE's 7 error-test failures (a
      * factor 10 each) allow. */
+    /* The shortest step is the shortest that still moves t anywhere in the
+     * run (CVODE's own first step is at least 100x that). Without one a
+     * model past its domain (a root of a negative number ahead) had its step
+     * shrink below the denormals: CVODE then took (tn - tout) * h, rounded
+     * to -0, as tout reached and returned rows past where it stood, or with
+     * h = 0 (0/0 in its Jacobian test) retried one Newton setup for good. */
     if ((st = sun_check(r, nm__stepper_setup(r->stepper, r, rtol, r->ewt, r->LS, r->A,
-                                             NM_MAX_STEPS, NM_MAX_ERR_FAILS, on_cvode_error),
+                                             NM_MAX_STEPS, NM_MAX_ERR_FAILS, DBL_EPSILON * t_end,
+                                             on_cvode_error),
                         method == NM_METHOD_BDF ? "CVODE set-up" : "ARKODE set-up")))
         return st;
     if (method != NM_METHOD_ERK && analytic_wanted(r)) { /* (ERK: no Jacobian, no sparse) */
@@ -1216,7 +1223,7 @@ static nm_status integrate(nm_run *r, const nm_sink *sink, double t_end, double 
     nm_status st;
 
     r->method = choose_method(r, t_end);
-    if (has_solver && (st = solver_create(r, r->sim->rtol, r->sim->atol)))
+    if (has_solver && (st = solver_create(r, r->sim->rtol, r->sim->atol, t_end)))
         return st;
     if ((st = next_break(r, 0.0, &b, &kink)))
         return st;

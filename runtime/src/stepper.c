@@ -140,6 +140,11 @@ struct nm_stepper {
     int capture, n_stage, next_stage;
     double t_stage[NM_ERK_STAGES];
     N_Vector k_stage[NM_ERK_STAGES];
+    /* ARKODE's errors go through ark_error to the run's handler; told: one
+     * came during the last evolve call */
+    nm_err_fn on_error;
+    void *err_data;
+    int told;
 };
 
 static int is_dirk(const nm_stepper *s)
@@ -346,26 +351,55 @@ void nm__stepper_free(nm_stepper **s)
     *s = NULL;
 }
 
+/* ARKODE's error handler: the run's, noting that it was called. */
+static void ark_error(int code, const char *module, const char *function, char *msg, void *data)
+{
+    nm_stepper *s = data;
+    if (code != ARK_WARNING)
+        s->told = 1;
+    s->on_error(code, module, function, msg, s->err_data);
+}
+
+/* ARKODE 6.4 returns ARK_ERR_FAILURE at |h| = hmin without a message (its
+ * arkEvolve's step-attempt loop returns before arkHandleFailure): give the
+ * run the message arkHandleFailure would have. */
+static void ark_untold(nm_stepper *s, int rc)
+{
+    if (rc != ARK_ERR_FAILURE || s->told)
+        return;
+    double t = NAN, h = NAN;
+    nm__stepper_time(s, &t);
+    nm__stepper_step_size(s, &h);
+    char msg[160];
+    nm__format(msg, sizeof msg, "At t = %g and h = %g, the error test failed repeatedly or with "
+               "|h| = hmin", t, h);
+    s->on_error(rc, "ARKODE", "ARKODE", msg, s->err_data);
+}
+
 int nm__stepper_setup(nm_stepper *s, void *user_data, double rtol, N_Vector abstol,
                       SUNLinearSolver LS, SUNMatrix A, long max_steps, int max_err_fails,
-                      nm_err_fn on_error)
+                      double min_step, nm_err_fn on_error)
 {
     int rc;
+    s->on_error = on_error;
+    s->err_data = user_data;
     if (is_erk(s)) {
         s->user_data = user_data;
-        if ((rc = ERKStepSetErrHandlerFn(s->mem, on_error, user_data)) != ARK_SUCCESS
+        if ((rc = ERKStepSetErrHandlerFn(s->mem, ark_error, s)) != ARK_SUCCESS
             || (rc = ERKStepSetUserData(s->mem, s)) != ARK_SUCCESS /* (erk_rhs) */
             || (rc = ERKStepSVtolerances(s->mem, rtol, abstol)) != ARK_SUCCESS
-            || (rc = ERKStepSetMaxNumSteps(s->mem, max_steps)) != ARK_SUCCESS)
+            || (rc = ERKStepSetMaxNumSteps(s->mem, max_steps)) != ARK_SUCCESS
+            || (rc = ERKStepSetMinStep(s->mem, min_step)) != ARK_SUCCESS)
             return rc;
         return ERKStepSetMaxErrTestFails(s->mem, max_err_fails);
     }
     if (is_dirk(s)) {
-        if ((rc = ARKStepSetErrHandlerFn(s->mem, on_error, user_data)) != ARK_SUCCESS
+        if ((rc = ARKStepSetErrHandlerFn(s->mem, ark_error, s)) != ARK_SUCCESS
             || (rc = ARKStepSetUserData(s->mem, user_data)) != ARK_SUCCESS
             || (rc = ARKStepSVtolerances(s->mem, rtol, abstol)) != ARK_SUCCESS
             || (rc = ARKStepSetLinearSolver(s->mem, LS, A)) != ARK_SUCCESS
-            || (rc = ARKStepSetMaxNumSteps(s->mem, max_steps)) != ARK_SUCCESS)
+            || (rc = ARKStepSetMaxNumSteps(s->mem, max_steps)) != ARK_SUCCESS
+            || (rc = ARKStepSetMinStep(s->mem, min_step)) != ARK_SUCCESS)
             return rc;
         return ARKStepSetMaxErrTestFails(s->mem, max_err_fails);
     }
@@ -373,7 +407,8 @@ int nm__stepper_setup(nm_stepper *s, void *user_data, double rtol, N_Vector abst
         || (rc = CVodeSetUserData(s->mem, user_data)) != CV_SUCCESS
         || (rc = CVodeSVtolerances(s->mem, rtol, abstol)) != CV_SUCCESS
         || (rc = CVodeSetLinearSolver(s->mem, LS, A)) != CV_SUCCESS
-        || (rc = CVodeSetMaxNumSteps(s->mem, max_steps)) != CV_SUCCESS)
+        || (rc = CVodeSetMaxNumSteps(s->mem, max_steps)) != CV_SUCCESS
+        || (rc = CVodeSetMinStep(s->mem, min_step)) != CV_SUCCESS)
         return rc;
     return CVodeSetMaxErrTestFails(s->mem, max_err_fails);
 }
@@ -636,6 +671,7 @@ static int erk_keep(nm_stepper *s, double t)
 
 int nm__stepper_evolve(nm_stepper *s, double tout, N_Vector y, double *tret, int one_step)
 {
+    s->told = 0;
     if (is_erk(s)) {
         s->capture = s->broken;
         s->n_stage = s->next_stage = 0;
@@ -647,10 +683,12 @@ int nm__stepper_evolve(nm_stepper *s, double tout, N_Vector y, double *tret, int
                 || nm__stepper_restart(s, s->t_acc, s->y_acc) != ARK_SUCCESS
                 || ERKStepSetMaxStep(s->mem, NM_ERK_RETRY_SHRINK * h) != ARK_SUCCESS)
                 break;
+            s->told = 0;
             rc = ERKStepEvolve(s->mem, tout, y, tret, ARK_ONE_STEP);
         }
         if (retried > 0 && ERKStepSetMaxStep(s->mem, s->h_max) != ARK_SUCCESS && rc >= 0)
             rc = ARK_ILL_INPUT;
+        ark_untold(s, rc);
         if (rc < 0 || !one_step)
             return rc;
         int kept = erk_keep(s, *tret);
@@ -660,8 +698,11 @@ int nm__stepper_evolve(nm_stepper *s, double tout, N_Vector y, double *tret, int
             s->broken = 1;
         return kept != ARK_SUCCESS ? kept : rc;
     }
-    if (is_dirk(s))
-        return ARKStepEvolve(s->mem, tout, y, tret, one_step ? ARK_ONE_STEP : ARK_NORMAL);
+    if (is_dirk(s)) {
+        int rc = ARKStepEvolve(s->mem, tout, y, tret, one_step ? ARK_ONE_STEP : ARK_NORMAL);
+        ark_untold(s, rc);
+        return rc;
+    }
     return CVode(s->mem, tout, y, tret, one_step ? CV_ONE_STEP : CV_NORMAL);
 }
 

@@ -1,5 +1,6 @@
 """The simulator's command line: bad flags and values give one line on
 stderr and a non-zero exit; a solver failure flushes what was computed."""
+import re
 from pathlib import Path
 
 import numpy as np
@@ -59,6 +60,46 @@ def test_solver_failure_flushes_rows_and_names_the_state(nmc_build):
     assert t[-1] > 0.98 and t[-1] < 1.0
     # the rows that were computed are right: x = 1/(1 - t)
     assert np.max(np.abs(x - 1 / (1 - t)) * (1 - t)) < 1e-4
+
+
+@pytest.mark.parametrize("method", ["bdf", "dirk", "erk"])
+def test_a_solution_that_leaves_the_domain_stops_where_it_does(nmc_build, method):
+    """x' = -(sqrt(x) + 1)/s from 1 reaches 0 at t* = 2 (1 - ln 2) s, past
+    which sqrt(x) has no value. Each stepper fails there, within 1e-5 s of
+    t*, and writes no row past it. (Without a shortest step, BDF's step
+    shrank below the denormals and CVODE returned rows at 0.62-0.64 s, x ~
+    1e-322, then failed with "tout too far back".)"""
+    from conftest import run_sim
+    t_star = 2 * (1 - np.log(2))
+    r = run_sim(nmc_build(HERE / "models" / "domain_end.nm"), "--method", method)
+    assert r.code == 1
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    m = re.match(r"error: solver failed at t = (\S+) s: ", lines[0])
+    assert m, lines[0]
+    assert abs(float(m.group(1)) - t_star) < 1e-5, lines[0]
+    assert "x (domain_end.nm:6)" in lines[0]
+    t, x = r.column("t"), r.column("x")
+    assert t[-1] == pytest.approx(0.61, abs=1e-12) and len(t) == 62
+    u = np.sqrt(x)  # the rows are on the solution: t = 2 ((1 - ln 2) - (u - ln(1 + u)))
+    assert np.max(np.abs(t - 2 * ((1 - np.log(2)) - (u - np.log1p(u))))) < 1e-5
+
+
+@pytest.mark.parametrize("method", ["bdf", "dirk", "erk"])
+def test_a_step_shrinking_to_nothing_fails_at_once(sim, method):
+    """A musculotendon length of 1e-300 m puts the He muscle where no step
+    converges. The step reaches the shortest one (the run's length times
+    the machine epsilon) and the run fails there. Before there was one,
+    BDF's step reached 0 and CVODE retried one Newton set-up for good (a
+    run of 3 ms had not ended after 100 s), and ESDIRK failed "at t = -nan"."""
+    r = sim("he2001_single", "--set", "L0=1e-300m", "--method", method)
+    assert r.code == 1
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    m = re.match(r"error: solver failed at t = (\S+) s: \w+: At t = ", lines[0])
+    assert m, lines[0]
+    assert 0.002 < float(m.group(1)) < 0.003, lines[0]
+    assert r.column("t")[-1] == pytest.approx(0.002, abs=1e-12)
 
 
 def test_nmc_run_passes_arguments(tmp_path):

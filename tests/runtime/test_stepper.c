@@ -50,7 +50,7 @@ static void reaches_stops_in_equal_steps(nm_method method)
     SUNLinearSolver LS = A != NULL ? SUNLinSol_Dense(y, A, ctx) : NULL;
     nm_stepper *s = nm__stepper_create(method, ctx, oscillator, 0.0, y);
     assert_non_null(s);
-    assert_int_equal(nm__stepper_setup(s, NULL, 1e-6, atol, LS, A, 10000, 20, no_errors), 0);
+    assert_int_equal(nm__stepper_setup(s, NULL, 1e-6, atol, LS, A, 10000, 20, 0.0, no_errors), 0);
 
     const double every = 0.3, t_end = 1.5;
     double t = 0.0, stop = every, h_last = 0.0, sizes[256];
@@ -106,7 +106,7 @@ static void erk_first_step_takes_its_stages(void **state)
     N_VConst(1e-11, atol);
     nm_stepper *s = nm__stepper_create(NM_METHOD_ERK, ctx, oscillator, 0.0, y);
     assert_non_null(s);
-    assert_int_equal(nm__stepper_setup(s, NULL, 1e-8, atol, NULL, NULL, 10000, 20, no_errors), 0);
+    assert_int_equal(nm__stepper_setup(s, NULL, 1e-8, atol, NULL, NULL, 10000, 20, 0.0, no_errors), 0);
     n_rhs = 0;
     const double every = 0.25, t_end = 2.0;
     double t = 0.0, stop = every, worst = 0.0;
