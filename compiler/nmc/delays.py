@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from . import ast
 from .ast import DelayRef, map_expr, walk
-from .diagnostics import NotConstant, SourcePos
+from .diagnostics import NotConstant, SourcePos, source_lines
 from .evaluate import NotConstantError, evaluate
 from .ir import Delay
 from .shapes import size_of
@@ -53,7 +53,7 @@ def _delay(call, sources, ir, errors, magnitude=1.0, shapes=None):
 
 def _quote(sources: dict, pos: SourcePos) -> str:
     """The source text of a span, on one line, from the file it is in."""
-    lines = sources.get(pos.file, "").splitlines()
+    lines = source_lines(sources.get(pos.file, ""))
     if not 1 <= pos.line <= len(lines):
         return "delay(...)"
     if pos.end_line == pos.line:

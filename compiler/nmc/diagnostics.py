@@ -8,6 +8,7 @@ the span. The driver collects several, sorted by position, before stopping.
 from __future__ import annotations
 
 import difflib
+import re
 from dataclasses import dataclass
 
 
@@ -132,20 +133,40 @@ def did_you_mean(name: str, candidates) -> str:
 
 
 QUOTE_WIDTH = 100  # characters of a source line shown; a longer one is cut around the caret
+# What a terminal would act on or break a line at: shown, not printed.
+_UNPRINTABLE = re.compile("[\x00-\x1f\x7f-\x9f\u2028\u2029\u202a-\u202e\u2066-\u2069]")
+
+
+def source_lines(text: str) -> list[str]:
+    """A model's lines as its positions count them: split at newlines only
+    (str.splitlines also splits at a lone carriage return, U+2028 and
+    others, which put the caret of a later line under an earlier one), a
+    CRLF's carriage return dropped."""
+    return [line[:-1] if line.endswith("\r") else line for line in text.split("\n")]
+
+
+def _visible(line: str) -> str:
+    """line with each control character one visible one (a C0 control its
+    Unicode picture, U+2400 + code; any other U+FFFD), so that a quoted line
+    cannot move the cursor or recolour the terminal and the caret under it
+    stays in its column."""
+    return _UNPRINTABLE.sub(lambda m: chr(0x2400 + ord(m.group())) if m.group() < " "
+                            else "\u2421" if m.group() == "\x7f" else "\ufffd", line)
 
 
 def render(err: NmError, sources: dict[str, str]) -> str:
     """``file:line:col: error: message``, the source line, and a caret."""
+    message = _visible(err.message)  # (it may quote a data file's text)
     if err.pos is None:
-        out = f"error: {err.message}"
+        out = f"error: {message}"
     else:
         p = err.pos
-        out = f"{p}: error: {err.message}"
+        out = f"{p}: error: {message}"
         text = sources.get(p.file)
         if text is not None:
-            lines = text.splitlines()
+            lines = source_lines(text)
             if 1 <= p.line <= len(lines):
-                src = lines[p.line - 1].expandtabs(1)
+                src = _visible(lines[p.line - 1].expandtabs(1))
                 width = (p.end_col - p.col) if p.end_line == p.line else len(src) - p.col + 1
                 col, width = p.col, max(1, width)
                 if len(src) > QUOTE_WIDTH:  # a window of a long line around the caret
@@ -157,5 +178,5 @@ def render(err: NmError, sources: dict[str, str]) -> str:
                 gutter = f"{p.line:5d} | "
                 out += f"\n{gutter}{src}\n{' ' * (len(gutter) - 2)}| {' ' * (col - 1)}{'^' * width}"
     if err.note:
-        out += f"\n  note: {err.note}"
+        out += f"\n  note: {_visible(err.note)}"
     return out

@@ -15,7 +15,7 @@ import lark
 from lark import Token, Transformer_NonRecursive, v_args
 
 from . import ast
-from .diagnostics import NmSyntaxError, SourcePos
+from .diagnostics import NmSyntaxError, SourcePos, source_lines
 from .resources import language_path
 from .units import DIMENSIONLESS, UnitError, parse_unit
 
@@ -533,7 +533,9 @@ class _Build(Transformer_NonRecursive):
 
 # Control characters other than tab, newline and carriage return: a NUL would
 # cut a title short in C, others hide in an editor.
-_CONTROL = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\x7f]")
+# Control characters: C0 but tab, newline and carriage return, DEL, C1, and
+# the text-direction controls, with which a file reads other than it parses.
+_CONTROL = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f\u202a-\u202e\u2066-\u2069]")
 
 
 def parse(text: str, file: str = "<input>") -> ast.Module:
@@ -622,7 +624,9 @@ def _unclosed_note(text: str, upto: int | None) -> str | None:
 
 
 def _end_pos(text: str, file: str) -> SourcePos:
-    lines = text.splitlines() or [""]
+    lines = source_lines(text)
+    if len(lines) > 1 and lines[-1] == "":  # (the text's last newline starts no line)
+        lines.pop()
     return SourcePos(file, len(lines), len(lines[-1]) + 1, len(lines), len(lines[-1]) + 2)
 
 

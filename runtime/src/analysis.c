@@ -153,6 +153,8 @@ static double residual_norm(nm_point *pt, const double *x, int *worst)
         if (!(v <= r)) {
             r = v;
             *worst = i;
+            if (isnan(v)) /* the worst there is: a later state's rate must not replace it */
+                break;
         }
     }
     return r;
@@ -321,6 +323,7 @@ static nm_status rest(nm_point *pt, double *x, nm_rest *info)
     nm_sim *sim = pt->sim;
     const nm_model *m = pt->m;
     int worst;
+    char settle_failed[NM_ERRLEN] = ""; /* why the settling run stopped, if it did */
     double *trial = malloc((size_t)m->n_state * sizeof *trial);
     if (trial == NULL || pin_states(pt, x) != 0) {
         free(trial);
@@ -346,6 +349,8 @@ static nm_status rest(nm_point *pt, double *x, nm_rest *info)
         nm__run_opts settle = {.t_end = NM_SETTLE_TIME, .sample = NM_SETTLE_TIME,
                                .hold_inputs = pt->u, .start_state = x, .final_state = trial};
         nm_status st = nm__sim_run(sim, NULL, NULL, &settle);
+        if (st != NM_OK)
+            nm__format(settle_failed, sizeof settle_failed, "%s", sim->error);
         if (st == NM_OK) {
             for (int i = 0; i < m->n_state; i++) /* pinned states keep their values */
                 if (pt->pinned[i])
@@ -365,6 +370,17 @@ static nm_status rest(nm_point *pt, double *x, nm_rest *info)
     if (worst < 0)
         return nm__fail(sim, NM_ERR_SOLVER, "no equilibrium found: the right-hand side is not "
                         "finite near the initial state");
+    if (isnan(info->residual))
+        return nm__fail(sim, NM_ERR_SOLVER, "no equilibrium found: the rate of %s (%s) is not "
+                        "a number at the last state tried", m->signals[worst].name,
+                        m->signals[worst].where);
+    if (settle_failed[0] != '\0')
+        return nm__fail(sim, NM_ERR_SOLVER, "no equilibrium found: KINSOL found none and the "
+                        "settling run stopped (%s)", settle_failed);
+    if (pt->fixed != NULL)
+        return nm__fail(sim, NM_ERR_SOLVER, "no equilibrium found: after KINSOL the state %s "
+                        "(%s) still changes by %.3g of its scale per second",
+                        m->signals[worst].name, m->signals[worst].where, info->residual);
     return nm__fail(sim, NM_ERR_SOLVER, "no equilibrium found: after KINSOL and a %g s settling "
                     "run the state %s (%s) still changes by %.3g of its scale per second",
                     NM_SETTLE_TIME, m->signals[worst].name, m->signals[worst].where, info->residual);

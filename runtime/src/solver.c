@@ -92,6 +92,11 @@ typedef struct nm_run {
     nm_stats stats;            /* the stepper's counters are filled in at the end (count_work) */
     double t_start;            /* wall clock at the run's start */
     char cvode_msg[512];       /* CVODE's last error message, from its handler */
+    /* The last derivative found not finite (bad_rate: its state, -1: none),
+     * for the failure message: a solver says only that the right-hand side
+     * failed. */
+    int bad_rate;
+    double bad_rate_value, bad_rate_t;
     /* Recording. */
     int n_record;
     int *record;
@@ -267,6 +272,16 @@ static void solver_failure(nm_run *r, const char *reason)
              stiff ? " (explicit RK: if the model is stiff, --method bdf or dirk)" : "");
 
     int n = r->model->n_state;
+    if (strstr(reason, "RHSFUNC") != NULL && r->bad_rate >= 0 && r->bad_rate < n) {
+        const nm_signal_info *s = &r->model->signals[r->bad_rate];
+        size_t used = strlen(r->sim->error);
+        double v = r->bad_rate_value;
+        nm__format(r->sim->error + used, sizeof r->sim->error - used,
+                   "; the rate of %s%s%s%s was %s at t = %.9g s", s->name,
+                   s->where ? " (" : "", s->where ? s->where : "", s->where ? ")" : "",
+                   isnan(v) ? "nan" : v > 0 ? "inf" : "-inf", r->bad_rate_t);
+        return;
+    }
     if (r->stepper == NULL || n <= 0 || nm__stepper_err_weights(r->stepper, r->ewt) != 0)
         return;
     double *c = malloc((size_t)n * sizeof *c);
@@ -348,8 +363,12 @@ static int rhs_arrays(double t, double *x, double *dx, void *data)
     if (rc != 0)
         return rc;
     for (int i = 0; i < r->n_solve; i++)
-        if (!isfinite(dx[i]))
+        if (!isfinite(dx[i])) {
+            r->bad_rate = i;
+            r->bad_rate_value = dx[i];
+            r->bad_rate_t = t;
             return 1;
+        }
     return 0;
 }
 
@@ -1398,6 +1417,7 @@ nm_status nm__sim_run(nm_sim *sim, const nm_sink *sink, const nm_live *live,
     const nm_model *m = sim->model;
     nm_run r;
     memset(&r, 0, sizeof r);
+    r.bad_rate = -1;
     r.sim = sim;
     r.model = m;
     r.t_start = nm__seconds();

@@ -212,6 +212,30 @@ def test_no_equilibrium_is_a_clear_error(exe):
     assert "x (integrator.nm:4)" in lines[0]
 
 
+@pytest.mark.parametrize("command", [["equilibrium"], ["linearise"], ["eig", "--delays", "pade:3"],
+                                     ["bode", "drive", "rate"]])
+def test_a_rate_that_is_not_a_number_is_no_equilibrium(sim, command):
+    """mass = 0 makes v' = free * (...) / mass = 0/0 before the release. The
+    largest residual had been taken over the states one after another, and
+    the states after v replaced its NaN: `equilibrium` said "residual 0",
+    linearise gave a row of NaNs and eig failed in dgeev."""
+    r = sim("he2001_single", *command, "--set", "mass=0kg")
+    assert r.code == 1 and r.stdout == ""
+    assert r.stderr == ("error: no equilibrium found: the rate of v (single_muscle.nm:34) is not "
+                        "a number at the last state tried\n")
+
+
+def test_a_settling_run_that_stops_is_said_to(sim):
+    """With L0 = 1e-300 m the settling run stops at 2.5 ms: the message says
+    so and why, not that a 30 s settling run left a state moving."""
+    r = sim("he2001_single", "equilibrium", "--set", "L0=1e-300m")
+    assert r.code == 1 and r.stdout == ""
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert lines[0].startswith("error: no equilibrium found: KINSOL found none and the settling "
+                               "run stopped (solver failed at t = 0.0025"), lines[0]
+
+
 @pytest.mark.parametrize("args,message", [
     (["bode", "nope", "y"], "error: unknown input 'nope'"),
     (["bode", "u", "nope"], "error: unknown signal 'nope'"),

@@ -78,7 +78,7 @@ def test_a_solution_that_leaves_the_domain_stops_where_it_does(nmc_build, method
     m = re.match(r"error: solver failed at t = (\S+) s: ", lines[0])
     assert m, lines[0]
     assert abs(float(m.group(1)) - t_star) < 1e-5, lines[0]
-    assert "x (domain_end.nm:6)" in lines[0]
+    assert "; the rate of x (domain_end.nm:6) was nan at t = 0.6137" in lines[0], lines[0]
     t, x = r.column("t"), r.column("x")
     assert t[-1] == pytest.approx(0.61, abs=1e-12) and len(t) == 62
     u = np.sqrt(x)  # the rows are on the solution: t = 2 ((1 - ln 2) - (u - ln(1 + u)))
@@ -100,6 +100,16 @@ def test_a_step_shrinking_to_nothing_fails_at_once(sim, method):
     assert m, lines[0]
     assert 0.002 < float(m.group(1)) < 0.003, lines[0]
     assert r.column("t")[-1] == pytest.approx(0.002, abs=1e-12)
+
+
+def test_a_rate_that_is_not_a_number_is_named(sim):
+    """mass = 0: v' = 0/0 from the start. CVODE says only that the
+    right-hand side failed; the message names the state and the value."""
+    r = sim("he2001_single", "--set", "mass=0kg")
+    assert r.code == 1
+    assert r.stderr == ("error: solver failed at t = 0 s: CV_FIRST_RHSFUNC_ERR: The right-hand "
+                        "side routine failed at the first call; the rate of v "
+                        "(single_muscle.nm:34) was nan at t = 0 s\n")
 
 
 def test_nmc_run_passes_arguments(tmp_path):

@@ -295,13 +295,56 @@ def test_a_cycle_of_uses(model, tmp_path):
     assert first_error(path) == f"{tmp_path}/b.nm:2:5: error: 'a.nm' uses itself: {a} -> {b} -> {a}"
 
 
-@pytest.mark.parametrize("char", ["\0", "\x01", "\x1b", "\x7f"])
+@pytest.mark.parametrize("char", ["\0", "\x01", "\x1b", "\x7f", "\x85", "\x9b", "\u202e",
+                                  "\u2066"])
 def test_a_control_character_in_the_text_is_an_error_at_its_place(tmp_path, char):
-    # a NUL cut the title short in C; an escape hides in an editor
+    # a NUL cut the title short in C; an escape hides in an editor; C1's CSI
+    # (U+009B) is an escape to some terminals, and NEL (U+0085) ends a line
+    # in some editors; the text-direction controls make a line read other
+    # than it parses
     path = tmp_path / "m.nm"
     path.write_text(f'model m "A{char}b"\n' + DECAY.split("\n", 2)[2])
     assert first_error(path) == (f"{path}:1:11: error: a control character "
                                  f"(U+{ord(char):04X}) is not allowed in a model file")
+
+
+@pytest.mark.parametrize("char, shown", [("\x1b", "\u241b"), ("\0", "\u2400"), ("\x7f", "\u2421"),
+                                         ("\x9b", "\ufffd")])
+def test_the_quoted_line_shows_a_control_character_and_does_not_send_it(tmp_path, char, shown):
+    # the diagnostic had printed the line with its ESC to the terminal; the
+    # caret stays under the character (one column for one)
+    path = tmp_path / "m.nm"
+    path.write_text(f'model m # A{char}[31mb\n' + DECAY.split("\n", 2)[2])
+    p = nmc("check", path)
+    p.assert_clean_error()
+    assert p.stderr.splitlines()[:3] == [
+        f"{path}:1:12: error: a control character (U+{ord(char):04X}) is not allowed in a "
+        "model file",
+        f"    1 | model m # A{shown}[31mb",
+        "      |            ^"]
+
+
+@pytest.mark.parametrize("char", ["\r", "\u2028", "\u2029"])
+def test_a_line_break_only_an_editor_sees_does_not_move_the_quoted_line(model, char):
+    # a lone carriage return or a Unicode line separator in a comment: the
+    # parser counts lines at newlines, the quoted line came from
+    # str.splitlines, which also breaks there, and showed the line before
+    path = model(f"model m # a{char}b\nstate x = 1\nx' = -y / 1 s\n")
+    p = nmc("check", path)
+    p.assert_clean_error()
+    assert p.stderr.splitlines()[:3] == [f"{path}:3:7: error: unknown name 'y'",
+                                         "    3 | x' = -y / 1 s", "      |       ^"]
+
+
+def test_a_data_files_text_in_a_message_is_shown_not_sent(model, tmp_path):
+    # a table's cell is quoted in the message: its escape had reached the terminal
+    (tmp_path / "push.csv").write_text("t,force\n0,1\n1,\x1b[2Jx\n")
+    path = model(DECAY + 'input f = table("push.csv", "force")\n')
+    p = nmc("check", path)
+    p.assert_clean_error()
+    assert "\x1b" not in p.stderr
+    assert p.stderr.splitlines()[0] == (f"{path}:5:29: error: table 'push.csv', line 3, column "
+                                        "'force': '\u241b[2Jx' is not a finite number")
 
 
 def test_a_signal_recorded_twice_is_an_error_at_the_second(model):
