@@ -2,6 +2,7 @@
 many times on a Dask cluster (nmc.sweep, nmc.search)."""
 from __future__ import annotations
 
+import argparse
 import sys
 import tempfile
 from pathlib import Path
@@ -15,6 +16,17 @@ EXIT_FAILED = 1
 EXIT_USAGE = 2
 
 
+def _workers(text: str) -> int:
+    """--workers: a whole number >= 0."""
+    try:
+        n = int(text)
+    except ValueError:
+        n = -1
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got '{text}'")
+    return n
+
+
 def _cluster_args(s) -> None:
     s.add_argument("file", help="a .nm model, or a library from `nmc build --shared`")
     s.add_argument("--experiment", help="the experiment or variant to run")
@@ -23,7 +35,7 @@ def _cluster_args(s) -> None:
     s.add_argument("--params", metavar="FILE", help="params from a JSON file (an optimise result)")
     s.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                    help="an existing Dask cluster's scheduler (default: a local cluster)")
-    s.add_argument("--workers", type=int, metavar="N",
+    s.add_argument("--workers", type=_workers, metavar="N",
                    help="worker processes of the local cluster (default: one per core; "
                         "0: run in this process)")
     s.add_argument("--no-progress", action="store_true", help="draw no progress bar")

@@ -52,6 +52,8 @@ def connect(scheduler: str | None = None, workers: int | None = None):
     except ImportError:
         raise ClusterError("sweeps and distributed optimisation need dask.distributed "
                            "(pip install 'dask[distributed]')") from None
+    if workers is not None and workers < 0:  # (a local cluster of none waited 30 s for a worker)
+        raise ClusterError(f"workers must be 0 (this process) or more, got {workers}")
     if scheduler:
         try:
             return Client(scheduler, timeout="20s")

@@ -174,7 +174,8 @@ class Simulator:
     def mre(self, pade_order: int = 0) -> float:
         """The MRE (1/s): the largest real part of the eigenvalues of the
         model linearised at the selected experiment's equilibrium, its delays
-        as Padé filters of pade_order (0: as delays() set them), as an
+        as Padé filters of pade_order (0: as delays() set them, which for a
+        model with delays must be "pade:N"), as an
         optimise block's `minimise mre`."""
         v = ctypes.c_double()
         self._check(self._lib.nm_sim_mre(self._sim, int(pade_order), ctypes.byref(v)))
@@ -287,7 +288,7 @@ class Simulator:
         if mode == "exact":
             self._check(self._lib.nm_sim_set_delays(self._sim, 0, 0))
             return
-        order = mode[5:] if mode.startswith("pade:") else ""
+        order = mode[5:] if isinstance(mode, str) and mode.startswith("pade:") else ""
         if not order.isdigit():
             raise SimulationError(f"delays: expected exact or pade:N, got {mode!r}")
         self._check(self._lib.nm_sim_set_delays(self._sim, 1, int(order)))

@@ -177,6 +177,8 @@ def sweep(model, *, experiment: str | None = None, grid: dict | None = None,
     parsed = [parse_metric(m) for m in metrics]
     if not parsed:
         raise SweepError("a sweep needs at least one --metric")
+    if any(m.kind == "mre" for m in parsed) and not 1 <= pade <= 8:  # (else each point failed)
+        raise SweepError(f"--pade: mre's Padé order must be 1 to 8, got {pade}")
     record, params_read = _classify(sim, experiment, parsed)
     data = sim.library.read_bytes()
     setup = cluster.Setup(cluster.library_digest(data), experiment,

@@ -705,6 +705,47 @@ static nm_status pade_augment(nm_sim *sim, nm_linear *lin, const int *order)
     return st;
 }
 
+const char *nm__linear_state_name(const nm_model *m, int i, char *buf, size_t len)
+{
+    if (i < m->n_state)
+        return m->signals[i].name;
+    nm__format(buf, len, "pade.%d", i - m->n_state + 1);
+    return buf;
+}
+
+/* Every entry of the linear model is finite, or a failure naming the first
+ * that is not (a Padé filter of a delay near 0, a division by a param of
+ * 0): dgeev had returned NaNs for such an A, which `eig` and `bode`
+ * printed with exit status 0. */
+static nm_status linear_finite(nm_sim *sim, const nm_linear *lin)
+{
+    const nm_model *m = sim->model;
+    int n = lin->n, nm = lin->n_model, nd = lin->nd, mi = lin->m, p = lin->p;
+    const struct {
+        const char *name;
+        const double *v;
+        int rows, cols;
+    } mat[] = {{"A", lin->A, n, n},   {"B", lin->B, n, mi},   {"C", lin->C, p, n},
+               {"D", lin->D, p, mi},  {"F", lin->F, nm, nd},  {"G", lin->G, p, nd},
+               {"S", lin->S, nd, nm}, {"Su", lin->Su, nd, mi}, {"Sd", lin->Sd, nd, nd}};
+    for (size_t k = 0; k < sizeof mat / sizeof mat[0]; k++)
+        for (int i = 0; i < mat[k].rows; i++)
+            for (int j = 0; j < mat[k].cols; j++) {
+                double v = mat[k].v[(size_t)i * (size_t)mat[k].cols + (size_t)j];
+                if (isfinite(v))
+                    continue;
+                char rb[32], cb[32], what[160] = "";
+                if (k == 0)
+                    nm__format(what, sizeof what, " (d %s'/d %s)",
+                               nm__linear_state_name(m, i, rb, sizeof rb),
+                               nm__linear_state_name(m, j, cb, sizeof cb));
+                return nm__fail(sim, NM_ERR_SOLVER, "the linear model at the equilibrium is not "
+                                "finite: %s[%d][%d]%s is %s", mat[k].name, i, j, what,
+                                isnan(v) ? "nan" : v > 0 ? "inf" : "-inf");
+            }
+    return NM_OK;
+}
+
 nm_status nm_linearise(nm_sim *sim, const int *inputs, int m_in, const int *outputs, int p,
                        nm_linear **out)
 {
@@ -858,6 +899,8 @@ nm_status nm_linearise(nm_sim *sim, const int *inputs, int m_in, const int *outp
     }
     if (st == NM_OK && pade)
         st = pade_augment(sim, lin, nm__delays_inner_first(pt.L));
+    if (st == NM_OK)
+        st = linear_finite(sim, lin);
     if (have_pt)
         point_free(&pt);
     free(need);

@@ -68,14 +68,6 @@ static int names_to_indices(const nm_model *m, const char *list, int is_input, i
     return 0;
 }
 
-static const char *state_name(const nm_model *m, int i, char *buf, size_t len)
-{
-    if (i < m->n_state)
-        return m->signals[i].name;
-    nm__format(buf, len, "pade.%d", i - m->n_state + 1);
-    return buf;
-}
-
 /* ------------------------------------------------------------ commands */
 
 /* n numbers as a JSON array (n < 0: one number, bare), NaN as null and -0
@@ -206,7 +198,7 @@ static void print_names_json(const char *key, const nm_model *m, const int *idx,
     char buf[32];
     printf("  \"%s\": [", key);
     for (int i = 0; i < n; i++) {
-        const char *name = kind == 0 ? state_name(m, i, buf, sizeof buf)
+        const char *name = kind == 0 ? nm__linear_state_name(m, i, buf, sizeof buf)
                            : kind == 1 ? m->signals[m->n_state + idx[i]].name
                                        : m->signals[idx[i]].name;
         printf("%s\"%s\"", i ? ", " : "", name);
@@ -220,11 +212,11 @@ static void print_matrix_csv(const char *title, const nm_model *m, const double 
     char buf[32];
     printf("# %s\n%s", title, title);
     for (int j = 0; j < cols; j++)
-        printf(",%s", ckind == 0 ? state_name(m, j, buf, sizeof buf)
+        printf(",%s", ckind == 0 ? nm__linear_state_name(m, j, buf, sizeof buf)
                        : m->signals[ckind == 1 ? m->n_state + cnames[j] : cnames[j]].name);
     printf("\n");
     for (int i = 0; i < rows; i++) {
-        printf("%s", rkind == 0 ? state_name(m, i, buf, sizeof buf)
+        printf("%s", rkind == 0 ? nm__linear_state_name(m, i, buf, sizeof buf)
                      : m->signals[rnames[i]].name);
         for (int j = 0; j < cols; j++)
             printf(",%.17g", a[(size_t)i * (size_t)cols + (size_t)j]);
@@ -366,7 +358,7 @@ static int cmd_eig(nm_sim *sim, const an_args *a)
                    frozen > 1 ? "s" : "");
             for (int i = 0; i < n; i++)
                 if (nm_linear_frozen(lin, i))
-                    printf(" %s", state_name(m, i, fb, sizeof fb));
+                    printf(" %s", nm__linear_state_name(m, i, fb, sizeof fb));
             printf("\n");
         }
         printf("re,im,frequency_hz,damping_ratio\n");
@@ -400,7 +392,7 @@ static int cmd_eig(nm_sim *sim, const an_args *a)
             }
             printf("# mode %.6g%+.6gi is mostly:", e[r].re, fabs(e[r].im));
             for (int j = 0; j < 3 && who[j] >= 0; j++)
-                printf(" %s%s", state_name(m, who[j], buf, sizeof buf), j < 2 && who[j + 1] >= 0 ? "," : "");
+                printf(" %s%s", nm__linear_state_name(m, who[j], buf, sizeof buf), j < 2 && who[j + 1] >= 0 ? "," : "");
             printf("\n");
             shown++;
         }

@@ -185,6 +185,9 @@ void nm__did_you_mean(char *buf, size_t len, const char *name,
 int nm__flush_due(double *last);
 /* Seconds on the monotonic clock (NaN if it cannot be read). */
 double nm__seconds(void);
+/* State i of a linear model: the model's state's name, or "pade.K" for the
+ * K-th Padé filter state (in buf). */
+const char *nm__linear_state_name(const nm_model *m, int i, char *buf, size_t len);
 
 /* Index of a param / signal by name, -1 if none. */
 int nm__param_index(const nm_model *model, const char *name);

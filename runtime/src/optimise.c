@@ -168,9 +168,18 @@ nm_status nm_sim_mre(nm_sim *sim, int pade_order, double *mre)
 {
     nm_delay_mode mode = sim->delay_mode;
     int order = sim->pade_order;
-    nm_status st = pade_order > 0 ? nm_sim_set_delays(sim, NM_DELAY_PADE, pade_order) : NM_OK;
+    sim->error[0] = '\0'; /* what this call's steps leave is its reason */
+    nm_status st = pade_order > 0   ? nm_sim_set_delays(sim, NM_DELAY_PADE, pade_order)
+                   : pade_order < 0 ? nm__fail(sim, NM_ERR_USAGE, "the Padé order must be 0 (as "
+                                               "the delays are set) to %d, got %d", NM_PADE_MAX,
+                                               pade_order)
+                                    : NM_OK;
+    /* With exact delays the linear model holds them as inputs: its
+     * eigenvalues would be those of the loop opened at every delay. */
+    if (st == NM_OK && sim->model->n_delay > 0 && sim->delay_mode != NM_DELAY_PADE)
+        st = nm__fail(sim, NM_ERR_USAGE, "the model has delays; its MRE needs them in Padé form: "
+                      "a Padé order of 1 to %d", NM_PADE_MAX);
     opt_run r = {.sim = sim};
-    sim->error[0] = '\0'; /* what mre_at's analyses leave is this call's reason */
     *mre = st == NM_OK ? mre_at(&r) : NAN;
     nm_sim_set_delays(sim, mode, order);
     if (st == NM_OK && !isfinite(*mre))

@@ -212,6 +212,16 @@ def test_no_equilibrium_is_a_clear_error(exe):
     assert "x (integrator.nm:4)" in lines[0]
 
 
+@pytest.mark.parametrize("command", [["eig"], ["linearise"], ["bode", "u", "y"]])
+def test_a_linear_model_that_is_not_finite_is_an_error(exe, command):
+    """A delay of 1e-300 s as a Padé filter: its rates overflow. eig and
+    bode had printed NaN eigenvalues and responses with exit status 0."""
+    r = run_sim(exe["delay_line"], *command, "--set", "T=1e-300", "--delays", "pade:8")
+    assert r.code == 1 and r.stdout == ""
+    assert r.stderr == ("error: the linear model at the equilibrium is not finite: A[8][1] "
+                        "(d pade.8'/d pade.1) is -inf\n")
+
+
 @pytest.mark.parametrize("command", [["equilibrium"], ["linearise"], ["eig", "--delays", "pade:3"],
                                      ["bode", "drive", "rate"]])
 def test_a_rate_that_is_not_a_number_is_no_equilibrium(sim, command):

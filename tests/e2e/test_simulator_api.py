@@ -80,3 +80,23 @@ def test_system_is_the_solvers_own():
     assert dy.size == y0.size and np.all(dy[n:] == 0.0) and np.any(dy[:n] != 0.0)
     with pytest.raises(SimulationError, match="delays: expected exact or pade:N, got 'pade'"):
         he.delays("pade")
+
+
+@pytest.mark.parametrize("order, message", [
+    (9, "the Padé order must be 1 to 8, got 9"),  # (it had been cleared: an empty message)
+    (-1, r"the Padé order must be 0 \(as the delays are set\) to 8, got -1"),
+    # the delays as inputs of their own: the eigenvalues of the loop opened at each
+    (0, "the model has delays; its MRE needs them in Padé form: a Padé order of 1 to 8"),
+])
+def test_mre_needs_the_delays_in_pade_form(order, message):
+    he = Simulator(REPO / "models" / "he2001" / "single_muscle.nm")
+    with pytest.raises(SimulationError, match=f"^{message}$"):
+        he.mre(order)
+    assert np.isfinite(he.mre(3))
+    he.delays("pade:3")
+    assert he.mre(0) == he.mre(3)
+
+
+def test_delays_refuses_what_is_not_a_mode(oscillator):
+    with pytest.raises(SimulationError, match=r"^delays: expected exact or pade:N, got None$"):
+        oscillator.delays(None)

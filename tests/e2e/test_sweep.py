@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from nmc import cluster
 from nmc.sweep import SweepError, sweep
 
 REPO = Path(__file__).resolve().parents[2]
@@ -171,6 +172,23 @@ def test_bad_grids(args, message):
     r = nmc("sweep", DECAY, *args, "--metric", "final(x)", "--workers", "0", "--no-progress")
     assert r.returncode == 2
     assert r.stderr == message
+
+
+def test_bad_worker_counts_and_pade_orders():
+    # --workers -1 had waited 30 s for a local cluster of no workers, then
+    # printed Dask's traceback; --pade 99 had failed every point alike
+    r = nmc("sweep", DECAY, "--grid", "k=1,2", "--metric", "final(x)", "--workers", "-1",
+            "--no-progress")
+    assert r.returncode == 2
+    assert r.stderr.splitlines()[-1] == ("nmc sweep: error: argument --workers: expected a whole "
+                                         "number >= 0, got '-1'")
+    r = nmc("sweep", DECAY, "--grid", "k=1,2", "--metric", "mre", "--pade", "99", "--workers", "0",
+            "--no-progress")
+    assert r.returncode == 2
+    assert r.stderr == "nmc sweep: error: --pade: mre's Padé order must be 1 to 8, got 99\n"
+    with pytest.raises(cluster.ClusterError, match=r"^workers must be 0 \(this process\) or "
+                                                    r"more, got -2$"):
+        cluster.connect(workers=-2)
 
 
 def test_the_file_names_version_and_model_hash(tmp_path):

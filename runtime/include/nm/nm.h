@@ -789,7 +789,8 @@ nm_status nm_optimise_with(nm_sim *sim, const char *name, int maxeval, int start
                            int threads, FILE *out, FILE *log);
 /** The MRE (largest real part of the eigenvalues) of the model linearised
  * at the selected experiment's equilibrium, its delays as Padé filters of
- * pade_order (0: as the simulation is set), as `minimise mre` takes it. */
+ * pade_order (0: as the simulation is set, which for a model with delays
+ * must be Padé form), as `minimise mre` takes it. */
 nm_status nm_sim_mre(nm_sim *sim, int pade_order, double *mre);
 /**
  * One start of an optimisation, for a search spread over processes or
