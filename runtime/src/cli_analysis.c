@@ -890,11 +890,11 @@ static int cmd_optimise(nm_sim *sim, const an_args *a)
         if (text == NULL)
             continue;
         char *end;
+        int lo = AN_MAXEVAL + k == AN_SEED ? 0 : 1;
         v[k] = strtol(text, &end, 10);
-        if (*end != '\0' || end == text || v[k] < (AN_MAXEVAL + k == AN_SEED ? 0 : 1)
-            || v[k] > 100000000)
-            return fail(2, "%s: expected a whole number, got '%s'", an_options[AN_MAXEVAL + k].name,
-                        text);
+        if (*end != '\0' || end == text || v[k] < lo || v[k] > 100000000)
+            return fail(2, "%s: expected a whole number from %d to 100,000,000, got '%s'",
+                        an_options[AN_MAXEVAL + k].name, lo, text);
     }
     nm_status st = nm_optimise_with(sim, a->pos[0], (int)v[0], (int)v[1], v[2], (int)v[3], stdout,
                                     stderr);

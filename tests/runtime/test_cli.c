@@ -263,9 +263,9 @@ static void subcommand_flags(void **state)
     c = run(m, "linearise", "--format", "xml", NULL);
     assert_usage_error(c, "error: --format: expected json or csv, got 'xml'");
     c = run(m, "optimise", "x", "--maxeval", "0", NULL);
-    assert_usage_error(c, "error: --maxeval: expected a whole number, got '0'");
+    assert_usage_error(c, "error: --maxeval: expected a whole number from 1 to 100,000,000, got '0'");
     c = run(m, "optimise", "x", "--seed=-1", NULL);
-    assert_usage_error(c, "error: --seed: expected a whole number, got '-1'");
+    assert_usage_error(c, "error: --seed: expected a whole number from 0 to 100,000,000, got '-1'");
     /* an own option's value is the next argument whatever it is */
     c = run(m, "stiffness", "--delta", "-1e-4", "--position", "nothing", "--torque", "theta", NULL);
     assert_usage_error(c, "error: unknown signal 'nothing'");
