@@ -7,6 +7,7 @@
  * a one-line diagnosis when the solver gives up. CVODE's names below stand
  * for ARKODE's equivalents too.
  */
+#include <errno.h>
 #include <float.h>
 #include <limits.h>
 #include <math.h>
@@ -1053,6 +1054,13 @@ static nm_status advance(nm_run *r, double tout)
     return step_check(r, nm__stepper_dky(r->stepper, tout, 0, r->y), "GetDky");
 }
 
+/* Why a sink's call failed: for an I/O error the system's reason (errno,
+ * which the caller cleared before the call), else the status's name. */
+static const char *sink_why(nm_status st, int err)
+{
+    return st == NM_ERR_IO && err != 0 ? strerror(err) : nm_status_str(st);
+}
+
 static nm_status emit_row(nm_run *r, const nm_sink *sink, double t_row, double t_eval)
 {
     const nm_model *m = r->model;
@@ -1068,10 +1076,11 @@ static nm_status emit_row(nm_run *r, const nm_sink *sink, double t_row, double t
         r->values[k] = r->signals[r->record[k]];
     if (sink == NULL || sink->row == NULL)
         return NM_OK;
+    errno = 0;
     nm_status st = sink->row(sink->ctx, t_row, r->values);
     if (st != NM_OK)
-        return nm__fail(r->sim, st, "could not write the row at t = %g s (%s)", t_row,
-                        nm_status_str(st));
+        return nm__fail(r->sim, st, "could not write the row at t = %g s: %s", t_row,
+                        sink_why(st, errno));
     r->rows++;
     r->t_row = t_row;
     return NM_OK;
@@ -1449,9 +1458,10 @@ nm_status nm__sim_run(nm_sim *sim, const nm_sink *sink, const nm_live *live,
     if (st == NM_OK && live != NULL)
         st = live_alloc(&r, live);
     if (st == NM_OK && sink != NULL && sink->begin != NULL) {
+        errno = 0;
         st = sink->begin(sink->ctx, r.n_record, r.names, r.units);
         if (st != NM_OK)
-            nm__fail(sim, st, "could not write the header (%s)", nm_status_str(st));
+            nm__fail(sim, st, "could not write the header: %s", sink_why(st, errno));
     }
     double *x_rest = NULL; /* --start equilibrium */
     if (o->rest != NULL)
@@ -1475,9 +1485,10 @@ nm_status nm__sim_run(nm_sim *sim, const nm_sink *sink, const nm_live *live,
         memcpy(o->final_state, N_VGetArrayPointer(r.y), (size_t)m->n_state * sizeof(double));
     /* Every row computed so far has gone to the sink; close it in any case. */
     if (sink != NULL && sink->end != NULL) {
+        errno = 0;
         nm_status end = sink->end(sink->ctx);
         if (st == NM_OK && end != NM_OK)
-            st = nm__fail(sim, end, "could not finish the output (%s)", nm_status_str(end));
+            st = nm__fail(sim, end, "could not finish the output: %s", sink_why(end, errno));
     }
     run_free(&r);
     return st;

@@ -112,6 +112,14 @@ def test_a_rate_that_is_not_a_number_is_named(sim):
                         "(single_muscle.nm:34) was nan at t = 0 s\n")
 
 
+def test_a_write_that_fails_says_why(sim):
+    """/dev/full: the first row's flush fails; the message gives the
+    system's reason where it gave the status's name (NM_ERR_IO)."""
+    r = sim("he2001_single", "--out", "/dev/full")
+    assert r.code == 1
+    assert r.stderr == "error: could not write the row at t = 0 s: No space left on device\n"
+
+
 def test_nmc_run_passes_arguments(tmp_path):
     import subprocess
     import sys
