@@ -133,8 +133,12 @@ def did_you_mean(name: str, candidates) -> str:
 
 
 QUOTE_WIDTH = 100  # characters of a source line shown; a longer one is cut around the caret
+# The control characters a model file may not hold (parse.py): C0 but tab,
+# newline and carriage return, DEL, C1, and the text-direction controls, with
+# which a file reads other than it parses. A regex character class.
+CONTROL_CHARS = "\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f\u202a-\u202e\u2066-\u2069"
 # What a terminal would act on or break a line at: shown, not printed.
-_UNPRINTABLE = re.compile("[\x00-\x1f\x7f-\x9f\u2028\u2029\u202a-\u202e\u2066-\u2069]")
+_UNPRINTABLE = re.compile(f"[{CONTROL_CHARS}\t\n\r\u2028\u2029]")
 
 
 def source_lines(text: str) -> list[str]:

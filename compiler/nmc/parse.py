@@ -15,7 +15,7 @@ import lark
 from lark import Token, Transformer_NonRecursive, v_args
 
 from . import ast
-from .diagnostics import NmSyntaxError, SourcePos, source_lines
+from .diagnostics import CONTROL_CHARS, NmSyntaxError, SourcePos, source_lines
 from .resources import language_path
 from .units import DIMENSIONLESS, UnitError, parse_unit
 
@@ -531,11 +531,8 @@ class _Build(Transformer_NonRecursive):
         return items
 
 
-# Control characters other than tab, newline and carriage return: a NUL would
-# cut a title short in C, others hide in an editor.
-# Control characters: C0 but tab, newline and carriage return, DEL, C1, and
-# the text-direction controls, with which a file reads other than it parses.
-_CONTROL = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f\u202a-\u202e\u2066-\u2069]")
+# A NUL would cut a title short in C; the others hide in an editor.
+_CONTROL = re.compile(f"[{CONTROL_CHARS}]")
 
 
 def parse(text: str, file: str = "<input>") -> ast.Module:

@@ -30,12 +30,11 @@ int nm__cvode_dky_at_end(void *cvode_mem, double t, int q, N_Vector *dky)
      * sum is k! zn[k] to the bit, but for its sign where that is zero: -0
      * only if every term is. Terms that are not finite (0 x inf) do not
      * occur: CVODE accepts no step with them. */
-    double ck = 1.0, hk = 1.0; /* k!, h^k: as CVODE's loops multiply them */
+    /* k! (exact in any order for k <= 5) and h^k, as CVODE's loops multiply it */
+    double ck = 1.0, hk = 1.0;
     for (int k = 0; k <= q; k++) {
         if (k > 0) {
-            ck = 1.0;
-            for (int m = k; m >= 1; m--)
-                ck *= m;
+            ck *= k;
             hk *= cv->cv_h;
         }
         const double r = k > 0 ? 1.0 / hk : 1.0; /* SUNRpowerI(h, -k) */
